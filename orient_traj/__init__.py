@@ -1,0 +1,1 @@
+"""orient_traj: orientation trajectories from any representation (pure numpy API)."""

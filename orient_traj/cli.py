@@ -1,0 +1,6 @@
+"""The `orient-traj` command line."""
+
+
+def main(argv=None):
+    """Run the command line."""
+    return 0

@@ -1,0 +1,92 @@
+"""Time-scaling profiles of the path parameter: s(t), ds/dt and d²s/dt² on [0, T]."""
+import numpy as np
+
+from orient_traj.errors import fail
+
+PROFILES = ('linear', 'cubic', 'quintic', 'trapezoidal')
+
+
+def check_profile(profile):
+    """Return ``profile`` if it is known, else raise OrientationError."""
+    if profile not in PROFILES:
+        fail('profile', 'must be one of ' + ', '.join(PROFILES), repr(profile))
+    return profile
+
+
+def accel_time(duration, velocity=None, acceleration=None):
+    """
+    Find the acceleration phase of a trapezoidal profile of s from 0 to 1 over ``duration``.
+
+    Parameters
+    ----------
+    duration : float
+        T, in s.
+    velocity, acceleration : float, optional
+        Limits on ds/dt (1/s) and d²s/dt² (1/s²); without either the phases are T/3 each.
+
+    Returns
+    -------
+    float
+        t_a in (0, T/2].
+
+    """
+    if velocity is None and acceleration is None:
+        return duration / 3
+    if velocity is not None:
+        if velocity * duration < 1:
+            return None
+        ta = min(duration - 1 / velocity, duration / 2)
+        if acceleration is not None and 1 / ((duration - ta) * ta) > acceleration * (1 + 1e-9):
+            return None
+        return max(ta, 1e-12 * duration)
+    if acceleration * duration ** 2 < 4:
+        return None
+    # a·t_a·(T − t_a) = 1, the shorter acceleration phase.
+    return (duration - np.sqrt(duration ** 2 - 4 / acceleration)) / 2
+
+
+def path_parameter(t, duration, profile='linear', ta=None):
+    """
+    s, ds/dt and d²s/dt² at times ``t`` for a profile over ``duration``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Times in [0, duration], s.
+    duration : float
+        T > 0, s.
+    profile : str
+        ``linear`` (constant rate), ``cubic`` (zero end velocity), ``quintic`` (zero end
+        velocity and acceleration), ``trapezoidal`` (constant acceleration, cruise,
+        constant deceleration).
+    ta : float, optional
+        The trapezoidal acceleration time (:func:`accel_time`).
+
+    Returns
+    -------
+    s, ds, dds : ndarray, shape (N,)
+
+    """
+    tau = np.clip(np.asarray(t, dtype=float) / duration, 0.0, 1.0)
+    if profile == 'linear':
+        return tau, np.full_like(tau, 1 / duration), np.zeros_like(tau)
+    if profile == 'cubic':
+        return (tau * tau * (3 - 2 * tau), 6 * tau * (1 - tau) / duration,
+                (6 - 12 * tau) / duration ** 2)
+    if profile == 'quintic':
+        return (tau ** 3 * (10 - 15 * tau + 6 * tau * tau),
+                30 * tau * tau * (1 - tau) ** 2 / duration,
+                60 * tau * (1 - tau) * (1 - 2 * tau) / duration ** 2)
+    check_profile(profile)
+    ta = duration / 3 if ta is None else ta
+    v = 1 / (duration - ta)
+    a = v / ta
+    t = tau * duration
+    rest = duration - t
+    rising, falling = t < ta, rest < ta
+    cruise = v * (t - ta / 2)
+    s = np.where(rising, 0.5 * a * t * t, np.where(falling, 1 - 0.5 * a * rest * rest, cruise))
+    ds = np.where(rising, a * t, np.where(falling, a * rest, v))
+    dds = np.where(rising, a, np.where(falling, -a, 0.0))
+    s[-1:] = np.where(tau[-1:] == 1, 1.0, s[-1:])
+    return s, ds, dds

@@ -233,3 +233,101 @@ def lin_matrix(keys, seg, h):
     alpha = np.einsum('nij,nj->ni', r, w_dot)
     quats = sign_continuous(quaternion_from_matrix(r))
     return quats, omega, alpha, orthonormality_defect(m), np.linalg.det(m)
+
+
+def _segments(count, s):
+    """Segment index and local parameter of each global path parameter ``s`` in [0, 1]."""
+    scaled = np.asarray(s, dtype=float) * count
+    seg = np.clip(np.floor(scaled).astype(np.intp), 0, count - 1)
+    return seg, scaled - seg
+
+
+def _slerp_weights(keys, seg, h):
+    """Slerp weights (sin((1−h)θ), sin(hθ)) / sin θ per sample, lerp's where θ ≈ 0."""
+    theta = np.arccos(np.clip(np.einsum('ij,ij->i', keys[:-1], keys[1:]), -1.0, 1.0))[seg]
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    weights = np.sin(np.stack([(1.0 - h) * theta, h * theta], axis=-1))
+    weights /= np.where(near, 1.0, sin_theta)[..., None]
+    if np.any(near):
+        weights = np.where(near[..., None], np.stack([1.0 - h, h], axis=-1), weights)
+    return weights
+
+
+def _slerp_values(keys, seg, h):
+    weights = _slerp_weights(keys, seg, h)
+    if len(keys) == 2:
+        return weights @ keys
+    return weights[:, :1] * keys[seg] + weights[:, 1:] * keys[seg + 1]
+
+
+def slerp_kinematics(keys, seg, h):
+    """
+    Slerp in closed form: quaternions, ω = ḣ·R(q_i)·2·log(q_i*q_{i+1}) and α = ḧ·(same).
+
+    The fast path of :func:`slerp` (same arguments), for plans.
+
+    Returns
+    -------
+    quaternions, omega, alpha : ndarray
+        As :func:`kinematics`.
+
+    """
+    turn = 2 * _segment_logs(keys)
+    world = np.einsum('kij,kj->ki', matrix_from_quaternion(keys[:-1]), turn)[seg]
+    return _slerp_values(keys, seg, h.v), world * h.d[:, None], world * h.dd[:, None]
+
+
+def slerp_samples(keys, s):
+    """
+    Slerp quaternions only (no derivatives): the fast path for plain sampling.
+
+    Parameters
+    ----------
+    keys : array_like, shape (K, 4)
+        Key quaternions x, y, z, w; the shortest way is taken between consecutive keys.
+    s : array_like, shape (N,)
+        Path parameter in [0, 1]; every segment gets the same share.
+
+    Returns
+    -------
+    ndarray, shape (N, 4)
+
+    """
+    keys = shortest_path(keys)
+    s = np.asarray(s, dtype=float)
+    if len(keys) == 2:
+        return _slerp_values(keys, np.zeros(len(s), np.intp), s)
+    return _slerp_values(keys, *_segments(len(keys) - 1, s))
+
+
+def squad_samples(keys, s):
+    """
+    Squad quaternions only (no derivatives), the paper's formula as :func:`squad`.
+
+    Parameters
+    ----------
+    keys : array_like, shape (K, 4)
+        Key quaternions x, y, z, w, made sign-continuous first.
+    s : array_like, shape (N,)
+        Path parameter in [0, 1]; every segment gets the same share.
+
+    Returns
+    -------
+    ndarray, shape (N, 4)
+
+    """
+    keys = shortest_path(keys)
+    seg, h = _segments(len(keys) - 1, s)
+    controls = squad_controls(keys)
+    a = _slerp_rows(keys, seg, h)
+    b = _slerp_rows(controls, seg, h)
+    g = 2 * h * (1 - h)
+    rel = quaternion_multiply(quaternion_conjugate(a), b)
+    return quaternion_multiply(a, quaternion_exp(quaternion_log(rel) * g[:, None]))
+
+
+def _slerp_rows(keys, seg, h):
+    """keys[seg] ⊗ exp(h·log(keys[seg]* ⊗ keys[seg+1])), quaternions only."""
+    logs = _segment_logs(keys)
+    return quaternion_multiply(keys[seg], quaternion_exp(logs[seg] * h[:, None]))

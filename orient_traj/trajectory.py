@@ -200,9 +200,13 @@ def _segment_angles(keys):
     return 2 * np.arctan2(np.linalg.norm(rel[:, :3], axis=-1), np.abs(rel[:, 3]))
 
 
-def chordal_speed(quaternions):
+def _norms(a):
+    return np.sqrt(np.einsum('ij,ij->i', a, a))
+
+
+def chordal_speed(quaternions, chords=None):
     """Compute the paper's V per sample: mean ‖q_i − q_j‖ over its neighbours j."""
-    d = np.linalg.norm(np.diff(quaternions, axis=0), axis=-1)
+    d = _norms(np.diff(quaternions, axis=0)) if chords is None else chords
     if d.size == 0:
         return np.zeros(len(quaternions))
     return (np.concatenate([d[:1], d]) + np.concatenate([d, d[-1:]])) / 2
@@ -293,6 +297,8 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
     seq = defect = det = None
     if method == 'lin_matrix':
         q, omega, alpha, defect, det = interpolate.lin_matrix(quats, seg, h)
+    elif method == 'slerp':
+        q, omega, alpha = interpolate.slerp_kinematics(quats, seg, h)
     else:
         if method == 'lin_euler':
             seq = _euler_sequence(keys, euler_seq)
@@ -300,15 +306,17 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
         else:
             qj = getattr(interpolate, method)(quats, seg, h)
         q, omega, alpha = interpolate.kinematics(qj)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q /= _norms(q)[:, None]
 
     pos = np.array([k.position for k in keys])
     positions = pos[seg] + h.v[:, None] * (pos[seg + 1] - pos[seg])
-    speed = chordal_speed(q)
-    w_norm = np.linalg.norm(omega, axis=-1)
-    a_norm = np.linalg.norm(alpha, axis=-1)
+    chords = _norms(np.diff(q, axis=0))
+    speed = chordal_speed(q, chords)
+    w_norm = _norms(omega)
+    a_norm = _norms(alpha)
     metrics = {
-        'path_angle': float(_segment_angles(q).sum()) if len(q) > 1 else 0.0,
+        # Unit quaternions θ apart (as rotations) are 2·sin(θ/4) apart as 4-vectors.
+        'path_angle': float(4 * np.arcsin(np.minimum(chords / 2, 1.0)).sum()),
         'direct_angle': float(_segment_angles(quats[[0, -1]])[0]),
         'max_angular_velocity': float(w_norm.max()),
         'max_angular_acceleration': float(a_norm.max()),

@@ -215,8 +215,8 @@ def chordal_speed(quaternions, chords=None):
 def _spread(speed):
     inner = speed[1:-1] if len(speed) > 2 else speed
     top, bottom = float(inner.max()), float(inner.min())
-    if top == 0:
-        return 1.0
+    if top <= 1e-12:
+        return 1.0  # no motion (start = goal): a constant speed of zero
     return top / bottom if bottom > 0 else float('inf')
 
 

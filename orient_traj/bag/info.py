@@ -1,0 +1,183 @@
+"""
+Summarize a bag like ``ros2 bag info``, and rebuild what a killed run did not finish.
+
+``info(path)`` returns the summary text: files, size, storage, distro, duration,
+start/end, message counts and types per topic, every MCAP metadata record (the run's
+parameters are in ``orient_traj``) and a warning when the file was cut short or
+``metadata.yaml`` is missing or disagrees.  ``reindex(path)`` repairs a bag directory:
+a file that ends before its summary is rewritten from its readable records (the original
+is kept beside it as ``<file>.truncated``), then ``metadata.yaml`` is written again from
+what the files hold, as rosbag2 writes it.
+
+"""
+import datetime
+import os
+
+from mcap.writer import CompressionType, Writer
+
+from orient_traj.bag.errors import BagError
+from orient_traj.bag.reader import BagReader
+from orient_traj.bag.writer import bag_metadata, CHUNK_SIZE, dump_yaml, write_metadata_yaml
+
+
+def _size(nbytes):
+    for unit in ('B', 'KiB', 'MiB', 'GiB'):
+        if nbytes < 1024 or unit == 'GiB':
+            return f'{nbytes:.1f} {unit}' if unit != 'B' else f'{nbytes} B'
+        nbytes /= 1024
+    return f'{nbytes} B'
+
+
+def _stamp(ns):
+    moment = datetime.datetime.fromtimestamp(ns // 10 ** 9, datetime.timezone.utc)
+    return (f'{moment:%b %d %Y %H:%M:%S}.{ns % 10 ** 9:09d} UTC '
+            f'({ns // 10 ** 9}.{ns % 10 ** 9:09d})')
+
+
+def _counts_disagree(reader):
+    declared = {entry['topic_metadata']['name']: entry['message_count']
+                for entry in reader.metadata_yaml.get('topics_with_message_count') or ()}
+    found = {name: topic.message_count for name, topic in reader.topics.items()}
+    return declared != found
+
+
+def info(path):
+    """
+    Return the ``ros2 bag info``-like summary of a bag.
+
+    Parameters
+    ----------
+    path : str
+        A bag directory or an ``.mcap`` file.
+
+    Returns
+    -------
+    str
+        The summary, several lines.
+
+    """
+    reader = BagReader(path)
+    details = reader.file_details
+    distro = (reader.metadata_yaml or {}).get('ros_distro') or ''
+    start, end = reader.start_ns, reader.end_ns
+    lines = [
+        'Files:             ' + '\n                   '.join(
+            os.path.relpath(item['path'], reader.path) if item['path'] != reader.path
+            else os.path.basename(item['path']) for item in details),
+        f'Bag size:          {_size(sum(item["size"] for item in details))}',
+        'Storage id:        mcap',
+        f'ROS Distro:        {distro or "(not recorded)"}',
+    ]
+    if start is None:
+        lines += ['Duration:          0.000000000s', 'Start:             (no messages)',
+                  'End:               (no messages)']
+    else:
+        duration = end - start
+        lines += [f'Duration:          {duration // 10 ** 9}.{duration % 10 ** 9:09d}s',
+                  f'Start:             {_stamp(start)}', f'End:               {_stamp(end)}']
+    lines.append(f'Messages:          {reader.message_count}')
+    width = max((len(name) for name in reader.topics), default=0)
+    topic_lines = [
+        f'Topic: {name:<{width}} | Type: {topic.type} | Count: {topic.message_count} | '
+        f'Serialization Format: {topic.serialization_format}'
+        for name, topic in reader.topics.items()]
+    lines.append('Topic information: ' + '\n                   '.join(topic_lines or ['(none)']))
+    for name, record in reader.metadata.items():
+        if name == 'rosbag2':
+            continue  # the bag metadata once more; shown above
+        lines.append(f'Metadata {name}:')
+        key_width = max((len(key) for key in record), default=0)
+        lines += [f'  {key:<{key_width}} : {value}' for key, value in record.items()]
+    for item in details:
+        if item['truncated']:
+            lines.append(
+                f'Warning: {os.path.basename(item["path"])} was cut short (writer killed?): '
+                f'read up to its last complete chunk, {item["readable_bytes"]} of '
+                f'{item["size"]} bytes; `orient-traj info --reindex` repairs it')
+    if reader.metadata_yaml is None and os.path.isdir(reader.path):
+        lines.append('Warning: no metadata.yaml; `orient-traj info --reindex` writes it')
+    elif reader.metadata_yaml is not None and _counts_disagree(reader):
+        lines.append('Warning: metadata.yaml counts differ from the file; '
+                     '`orient-traj info --reindex` rewrites it')
+    return '\n'.join(lines)
+
+
+def _unique(path):
+    candidate, number = path, 1
+    while os.path.exists(candidate):
+        number += 1
+        candidate = f'{path}.{number}'
+    return candidate
+
+
+def _repair(reader, index, path, serialized_metadata):
+    header = reader.file_details[index]['header']
+    temporary = path + '.reindex.tmp'
+    with open(temporary, 'wb') as stream:
+        writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.NONE)
+        writer.start(profile=header.profile, library=header.library)
+        schema_ids, channel_ids = {}, {}
+        for name, topic in reader.topics.items():
+            if topic.type not in schema_ids:
+                schema_ids[topic.type] = writer.register_schema(
+                    topic.type, topic.schema_encoding, topic.schema_text.encode())
+            channel_ids[name] = writer.register_channel(
+                name, topic.serialization_format, schema_ids[topic.type],
+                topic.channel_metadata)
+        for name, record in reader.metadata.items():
+            if name != 'rosbag2':
+                writer.add_metadata(name, record)
+        for message in reader.messages(file_index=index):
+            writer.add_message(channel_ids[message.topic], message.log_time, message.data,
+                               message.log_time, 0)
+        writer.add_metadata('rosbag2', {'serialized_metadata': serialized_metadata})
+        writer.finish()
+    kept = _unique(path + '.truncated')
+    os.replace(path, kept)
+    os.replace(temporary, path)
+    return kept
+
+
+def reindex(path):
+    """
+    Repair a bag directory's files if cut short and rewrite its ``metadata.yaml``.
+
+    Parameters
+    ----------
+    path : str
+        The bag directory (or one ``.mcap`` file in it).
+
+    Returns
+    -------
+    list of str
+        One line per thing done.
+
+    """
+    bag_dir = os.path.abspath(path)
+    if os.path.isfile(bag_dir):
+        bag_dir = os.path.dirname(bag_dir)
+    reader = BagReader(bag_dir)
+    if not reader.topics:
+        raise BagError(f'{bag_dir}: truncated beyond use: no channel is readable')
+    files = [(os.path.relpath(item['path'], bag_dir), item['start'], item['end'],
+              item['message_count']) for item in reader.file_details]
+    topics = [{'name': topic.name, 'type': topic.type,
+               'serialization_format': topic.serialization_format,
+               'offered_qos_profiles': topic.offered_qos_profiles,
+               'type_description_hash': topic.type_hash,
+               'message_count': topic.message_count} for topic in reader.topics.values()]
+    previous = reader.metadata_yaml or {}
+    metadata = bag_metadata(files, topics, ros_distro=previous.get('ros_distro'),
+                            custom_data=previous.get('custom_data'))
+    done = []
+    for index, item in enumerate(reader.file_details):
+        if item['truncated']:
+            kept = _repair(reader, index, item['path'], dump_yaml(metadata))
+            done.append(
+                f'recovered {item["message_count"]} messages of '
+                f'{os.path.basename(item["path"])} (its first {item["readable_bytes"]} of '
+                f'{item["size"]} bytes); the cut file is kept as {os.path.basename(kept)}')
+    write_metadata_yaml(bag_dir, metadata)
+    done.append(f'wrote {os.path.join(bag_dir, "metadata.yaml")}: {len(topics)} topics, '
+                f'{metadata["message_count"]} messages')
+    return done

@@ -1,0 +1,592 @@
+"""
+Write rosbag2-compatible MCAP bags without ever blocking or failing the caller.
+
+Two levels:
+
+``BagWriter(bag_dir)``
+    A bag directory ``bag_dir/`` holding ``<dir name>_0.mcap`` and, once closed, a rosbag2
+    ``metadata.yaml`` (version 9).  ``add_topic(name, type_name, qos)`` declares a topic
+    (``qos`` an ``rclpy.qos.QoSProfile``), ``write(topic, data, stamp_ns)`` queues one
+    serialized message, ``add_metadata(name, {str: str})`` queues an MCAP metadata
+    record, ``close()`` (alias ``finish()``; safe to call twice; also on leaving a
+    ``with`` block) writes the summary and ``metadata.yaml``.
+
+``Recorder(record_dir, run_name, topics, parameters, package_version)``
+    What the node uses: a ``BagWriter`` on ``record_dir/run_name/`` (made unique with a
+    ``_2``, ``_3``... suffix if that directory exists) with every ``(name, type_name,
+    qos)`` of ``topics`` declared and the metadata record ``orient_traj`` written first:
+    the run's ``parameters`` (strings as they are, other values as JSON), plus
+    ``package_version`` and ``run_name``.  Then ``write(topic, data, stamp_ns)`` and
+    ``close()``, as above; ``recorder.path`` is the bag directory and ``recorder.error``
+    the first write error (``None`` while all is well).
+
+How it stays off the caller's critical path: ``write`` only appends a tuple to a
+``queue.SimpleQueue``; one background thread owns the file, puts the messages in MCAP
+chunks and, at least every ``flush_interval`` seconds (0.25 s), closes the chunk and hands
+it to the operating system, so a SIGKILL loses at most that much.  A write error (full
+disk, unwritable directory) is reported once through ``on_error(message)`` (default: the
+``orient_traj.bag`` logger) and the writer then drops everything silently; the chunks
+already written stay readable (``orient-traj info --reindex`` recovers them).
+
+The file follows rosbag2's MCAP storage plugin (``rosbag2_storage_mcap/src/
+mcap_storage.cpp``, Jazzy): profile ``ros2``, chunks without compression, channels with
+message encoding ``cdr`` and metadata ``offered_qos_profiles`` (the YAML of
+``serialize_rclcpp_qos_vector``, version 9 strings) and ``topic_type_hash``, schemas in
+``ros2msg`` encoding (see :mod:`orient_traj.bag.schema`), message ``sequence`` 0, and a
+final metadata record ``rosbag2`` whose ``serialized_metadata`` is the bag metadata.
+``log_time`` and ``publish_time`` are both the given stamp.
+
+"""
+import atexit
+import json
+import logging
+import os
+import queue
+import re
+import threading
+import time
+import weakref
+
+from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
+
+from orient_traj.bag import schema
+from orient_traj.bag.errors import BagError
+
+#: The rosbag2 metadata version written (rosbag2_storage/bag_metadata.hpp, Jazzy).
+METADATA_VERSION = 9
+METADATA_FILE = 'metadata.yaml'
+#: Seconds between forced chunk ends: the most a SIGKILL can lose.
+FLUSH_INTERVAL = 0.25
+# A backstop on chunk size for bursts (a whole Path or MarkerArray goes in one message).
+CHUNK_SIZE = 256 * 1024
+# rosbag2 writes this starting time for a bag without messages (time_point::max()).
+EMPTY_START = 2 ** 63 - 1
+
+_LOG = logging.getLogger('orient_traj.bag')
+_OPEN_WRITERS = weakref.WeakSet()
+
+
+def _duration_dict(duration):
+    nanoseconds = duration.nanoseconds
+    return {'sec': nanoseconds // 10 ** 9, 'nsec': nanoseconds % 10 ** 9}
+
+
+def qos_to_dict(qos):
+    """
+    Return a QoS profile as rosbag2 writes it in version 9 metadata.
+
+    Parameters
+    ----------
+    qos : rclpy.qos.QoSProfile
+        The offered profile.
+
+    Returns
+    -------
+    dict
+        ``history``, ``depth``, ``reliability``, ``durability``, ``deadline``,
+        ``lifespan``, ``liveliness``, ``liveliness_lease_duration`` (``{sec, nsec}``)
+        and ``avoid_ros_namespace_conventions``, in rosbag2's order.
+
+    """
+    return {
+        'history': qos.history.name.lower(),
+        'depth': int(qos.depth),
+        'reliability': qos.reliability.name.lower(),
+        'durability': qos.durability.name.lower(),
+        'deadline': _duration_dict(qos.deadline),
+        'lifespan': _duration_dict(qos.lifespan),
+        'liveliness': qos.liveliness.name.lower(),
+        'liveliness_lease_duration': _duration_dict(qos.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+# Strings that YAML would read back as something else (numbers, booleans, null) or that
+# hold characters needing quotes; everything else is written plain, as yaml-cpp does.
+_PLAIN = re.compile(r'[A-Za-z_/][A-Za-z0-9_./-]*\Z')
+_SPECIAL = frozenset(('y', 'n', 'yes', 'no', 'true', 'false', 'on', 'off', 'null', 'nan',
+                      'inf'))
+
+
+def _scalar(value):
+    if value is None:
+        return '~'
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    text = str(value)
+    if _PLAIN.match(text) and text.lower() not in _SPECIAL:
+        return text
+    return json.dumps(text, ensure_ascii=False)
+
+
+def _emit(value, indent, lines):
+    pad = ' ' * indent
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if isinstance(item, (dict, list)) and item:
+                lines.append(f'{pad}{key}:')
+                _emit(item, indent + 2, lines)
+            elif isinstance(item, list):
+                lines.append(f'{pad}{key}:')
+                lines.append(f'{pad}  []')
+            else:
+                lines.append(f'{pad}{key}: {_scalar(item)}')
+        return
+    for item in value:
+        if isinstance(item, dict) and item:
+            sub = []
+            _emit(item, indent + 2, sub)
+            lines.append(f'{pad}- {sub[0][indent + 2:]}')
+            lines.extend(sub[1:])
+        else:
+            lines.append(f'{pad}- {_scalar(item)}')
+
+
+def dump_yaml(value):
+    """
+    Write a dict or list as yaml-cpp's emitter does for rosbag2 metadata.
+
+    Block style, two spaces per level, sequences indented under their key, ``~`` for
+    null, ``""`` for an empty string and no newline at the end.
+
+    Parameters
+    ----------
+    value : dict or list
+        Nested dicts, lists, strings, ints, bools and None.
+
+    Returns
+    -------
+    str
+        The YAML text.
+
+    """
+    lines = []
+    _emit(value, 0, lines)
+    return '\n'.join(lines)
+
+
+def bag_metadata(files, topics, *, ros_distro=None, custom_data=None):
+    """
+    Build the rosbag2 ``BagMetadata`` mapping (version 9).
+
+    Parameters
+    ----------
+    files : list of (str, int or None, int or None, int)
+        Per storage file: its path relative to the bag directory, first and last log time
+        in ns (None without messages) and message count.
+    topics : list of dict
+        Per topic: ``name``, ``type``, ``offered_qos_profiles`` (list of dicts as
+        :func:`qos_to_dict` gives), ``type_description_hash`` and ``message_count``.
+    ros_distro : str, optional
+        Defaults to ``$ROS_DISTRO`` or ``jazzy``.
+    custom_data : dict of str, optional
+        rosbag2's free ``custom_data`` map.
+
+    Returns
+    -------
+    dict
+        Keys in rosbag2's order (rosbag2_storage/include/rosbag2_storage/yaml.hpp); an
+        empty bag gets rosbag2's starting time ``time_point::max()`` and duration 0.
+
+    """
+    def span(start, end):
+        if start is None:
+            return EMPTY_START, 0
+        return start, end - start
+
+    starts = [start for _, start, _, _ in files if start is not None]
+    ends = [end for _, _, end, _ in files if end is not None]
+    start, duration = span(min(starts) if starts else None, max(ends) if ends else None)
+    entries = []
+    for name, file_start, file_end, file_count in files:
+        file_start, file_duration = span(file_start, file_end)
+        entries.append({
+            'path': name,
+            'starting_time': {'nanoseconds_since_epoch': file_start},
+            'duration': {'nanoseconds': file_duration},
+            'message_count': file_count,
+        })
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': 'mcap',
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(topic['message_count'] for topic in topics),
+        'topics_with_message_count': [{
+            'topic_metadata': {
+                'name': topic['name'],
+                'type': topic['type'],
+                'serialization_format': topic.get('serialization_format', 'cdr'),
+                'offered_qos_profiles': topic['offered_qos_profiles'],
+                'type_description_hash': topic['type_description_hash'],
+            },
+            'message_count': topic['message_count'],
+        } for topic in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [name for name, _, _, _ in files],
+        'files': entries,
+        'custom_data': dict(custom_data) if custom_data else None,
+        'ros_distro': ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy',
+    }
+
+
+def write_metadata_yaml(bag_dir, metadata):
+    """
+    Write ``bag_dir/metadata.yaml`` atomically (a crash leaves the old one or the new).
+
+    Parameters
+    ----------
+    bag_dir : str
+        The bag directory.
+    metadata : dict
+        As :func:`bag_metadata` returns.
+
+    """
+    path = os.path.join(bag_dir, METADATA_FILE)
+    temporary = path + '.tmp'
+    with open(temporary, 'w', encoding='utf-8') as stream:
+        stream.write(dump_yaml({'rosbag2_bagfile_information': metadata}))
+    os.replace(temporary, path)
+
+
+class _Topic:
+    __slots__ = ('name', 'type', 'qos', 'hash', 'channel_id', 'count')
+
+    def __init__(self, name, type_name, qos):
+        self.name = name
+        self.type = type_name
+        self.qos = [qos_to_dict(qos)]
+        self.hash = schema.type_hash(type_name)
+        self.channel_id = None
+        self.count = 0
+
+
+def _describe(err):
+    if isinstance(err, OSError) and err.strerror:
+        where = f' ({err.filename})' if err.filename else ''
+        return f'{err.strerror}{where}'
+    return f'{type(err).__name__}: {err}'
+
+
+class BagWriter:
+    """
+    A rosbag2 MCAP bag directory written by a background thread.
+
+    Parameters
+    ----------
+    bag_dir : str
+        The bag directory; created (with parents) if missing.
+    library : str, optional
+        The MCAP header's library string.
+    on_error : callable, optional
+        Called once with a one-line message on the first write error.
+    flush_interval : float, optional
+        Longest time in seconds a message stays in memory before reaching the file.
+
+    """
+
+    def __init__(self, bag_dir, *, library=None, on_error=None,
+                 flush_interval=FLUSH_INTERVAL):
+        self.path = os.path.abspath(bag_dir)
+        self.file_name = os.path.basename(self.path) + '_0.mcap'
+        self.error = None
+        self._on_error = on_error or _LOG.error
+        self._flush_interval = float(flush_interval)
+        self._topics = {}
+        self._order = []
+        self._schemas = {}
+        self._schema_ids = {}
+        self._start = None
+        self._end = None
+        self._closed = False
+        self._close_lock = threading.Lock()
+        self._queue = queue.SimpleQueue()
+        self._put = self._queue.put
+        self._stream = None
+        self._writer = None
+        try:
+            os.makedirs(self.path, exist_ok=True)
+            self._stream = open(os.path.join(self.path, self.file_name), 'wb')
+            self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE,
+                                  compression=CompressionType.NONE)
+            self._writer.start(profile='ros2',
+                               library=library or f'orient_traj; {LIBRARY_IDENTIFIER}')
+        except OSError as err:
+            self._fail(err)
+        self._thread = threading.Thread(target=self._run, name='orient_traj-bag', daemon=True)
+        self._thread.start()
+        _OPEN_WRITERS.add(self)
+
+    # --- the caller's side: cheap, never raises for I/O -----------------------------------
+
+    def add_topic(self, name, type_name, qos):
+        """
+        Declare a topic before writing to it.
+
+        Parameters
+        ----------
+        name : str
+            The topic name as published (e.g. ``/orient_traj/pose``).
+        type_name : str
+            ``pkg/msg/Type``.
+        qos : rclpy.qos.QoSProfile
+            The publisher's offered QoS, recorded for replay.
+
+        """
+        if name in self._topics:
+            raise BagError(f'topic: {name} is already recorded')
+        topic = _Topic(name, type_name, qos)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = schema.message_definition(type_name).encode()
+        self._topics[name] = topic
+        self._order.append(topic)
+        self._put((self._register, topic))
+
+    def write(self, topic, data, stamp_ns):
+        """
+        Queue one serialized message; returns at once.
+
+        Parameters
+        ----------
+        topic : str
+            A declared topic.
+        data : bytes
+            The CDR bytes (``rclpy.serialization.serialize_message``).
+        stamp_ns : int
+            Log and publish time in ns (the header stamp).
+
+        """
+        if self._closed or self.error is not None:
+            return
+        try:
+            entry = self._topics[topic]
+        except KeyError:
+            raise BagError(f'topic: {topic} was not declared with add_topic') from None
+        self._put((self._write_message, entry, data, stamp_ns))
+
+    def add_metadata(self, name, data):
+        """
+        Queue an MCAP metadata record.
+
+        Parameters
+        ----------
+        name : str
+            The record name.
+        data : dict of str to str
+            Its key-value pairs.
+
+        """
+        bad = [key for key, value in data.items()
+               if not isinstance(key, str) or not isinstance(value, str)]
+        if bad:
+            raise BagError(f'metadata {name}: keys and values must be strings, got {bad[0]!r}')
+        self._put((self._write_metadata, name, dict(data)))
+
+    def close(self, timeout=30.0):
+        """
+        Write what is queued, the summary and metadata.yaml; safe to call twice.
+
+        Parameters
+        ----------
+        timeout : float, optional
+            Longest wait in seconds for the background thread.
+
+        """
+        with self._close_lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._put((None,))
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            self._fail(TimeoutError(f'still writing after {timeout:g} s'))
+        _OPEN_WRITERS.discard(self)
+
+    finish = close
+
+    @property
+    def message_count(self):
+        """Count the messages written so far (by the background thread)."""
+        return sum(topic.count for topic in self._order)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.close()
+
+    # --- the background thread's side ------------------------------------------------------
+
+    def _fail(self, err):
+        if self.error is not None:
+            return
+        self.error = err
+        message = (f'recording {self.path}: {_describe(err)}; streaming goes on without '
+                   'recording')
+        try:
+            self._on_error(message)
+        except Exception:  # noqa: B902 - a broken logger must not stop the writer thread
+            _LOG.error(message)
+
+    def _register(self, topic):
+        schema_id = self._schema_ids.get(topic.type)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                name=topic.type, encoding='ros2msg', data=self._schemas[topic.type])
+            self._schema_ids[topic.type] = schema_id
+        topic.channel_id = self._writer.register_channel(
+            topic=topic.name, message_encoding='cdr', schema_id=schema_id,
+            metadata={'offered_qos_profiles': dump_yaml(topic.qos),
+                      'topic_type_hash': topic.hash})
+
+    def _write_message(self, topic, data, stamp_ns):
+        self._writer.add_message(topic.channel_id, stamp_ns, data, stamp_ns, 0)
+        topic.count += 1
+        if self._start is None or stamp_ns < self._start:
+            self._start = stamp_ns
+        if self._end is None or stamp_ns > self._end:
+            self._end = stamp_ns
+
+    def _write_metadata(self, name, data):
+        self._writer.add_metadata(name, data)
+
+    def _metadata(self):
+        return bag_metadata(
+            [(self.file_name, self._start, self._end, self.message_count)],
+            [{'name': topic.name, 'type': topic.type, 'offered_qos_profiles': topic.qos,
+              'type_description_hash': topic.hash, 'message_count': topic.count}
+             for topic in self._order])
+
+    def _run(self):
+        get = self._queue.get
+        interval = self._flush_interval
+        deadline = None
+        while True:
+            try:
+                item = get(timeout=None if deadline is None
+                           else max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                item = ()
+            if item and item[0] is None:
+                break
+            if self.error is None:
+                try:
+                    if item:
+                        item[0](*item[1:])
+                        if deadline is None:
+                            deadline = time.monotonic() + interval
+                    if deadline is not None and time.monotonic() >= deadline:
+                        self._writer.flush()
+                        deadline = None
+                except Exception as err:  # noqa: B902 - any failure must stay in this thread
+                    self._fail(err)
+            elif not item:
+                deadline = None
+        self._finish()
+
+    def _finish(self):
+        if self.error is None:
+            try:
+                metadata = self._metadata()
+                self._writer.add_metadata('rosbag2', {'serialized_metadata': dump_yaml(metadata)})
+                self._writer.finish()
+                self._stream.close()
+                write_metadata_yaml(self.path, metadata)
+            except Exception as err:  # noqa: B902 - reported, never raised into the caller
+                self._fail(err)
+        if self._stream is not None and not self._stream.closed:
+            try:
+                self._stream.close()
+            except OSError:
+                pass  # the first error was reported; the complete chunks are on disk
+
+
+def _reserve(record_dir, run_name):
+    os.makedirs(record_dir, exist_ok=True)
+    candidate, suffix = run_name, 1
+    while True:
+        path = os.path.join(record_dir, candidate)
+        try:
+            os.mkdir(path)
+            return path
+        except FileExistsError:
+            suffix += 1
+            candidate = f'{run_name}_{suffix}'
+
+
+def parameters_record(parameters, package_version, run_name):
+    """
+    Return the ``orient_traj`` metadata record: every value as a string.
+
+    Parameters
+    ----------
+    parameters : dict
+        Parameter name to value; strings are kept, other values written as JSON.
+    package_version : str
+        The orient_traj version that recorded the run.
+    run_name : str
+        The run's name (its directory name).
+
+    Returns
+    -------
+    dict of str to str
+        The record's key-value pairs.
+
+    """
+    record = {str(key): value if isinstance(value, str) else json.dumps(value)
+              for key, value in parameters.items()}
+    record['package_version'] = str(package_version)
+    record['run_name'] = str(run_name)
+    return record
+
+
+class Recorder(BagWriter):
+    """
+    One recorded run: ``record_dir/run_name/`` with its topics and parameters.
+
+    Parameters
+    ----------
+    record_dir : str
+        Where run directories go.
+    run_name : str
+        The run's name (see :func:`orient_traj.bag.naming.run_name`); a suffix is added if
+        a directory of that name exists.
+    topics : iterable of (str, str, rclpy.qos.QoSProfile)
+        Topic name, type name and offered QoS of every published topic.
+    parameters : dict
+        The run's parameters, written in the ``orient_traj`` metadata record.
+    package_version : str
+        The orient_traj version.
+    on_error : callable, optional
+        Called once with a one-line message on the first write error.
+
+    """
+
+    def __init__(self, record_dir, run_name, topics, parameters, package_version, *,
+                 on_error=None, flush_interval=FLUSH_INTERVAL):
+        try:
+            bag_dir = _reserve(record_dir, run_name)
+        except OSError as err:
+            bag_dir = os.path.join(record_dir, run_name)
+            reserve_error = err
+        else:
+            reserve_error = None
+        self.run_name = os.path.basename(bag_dir)
+        super().__init__(bag_dir, library=f'orient_traj {package_version}; {LIBRARY_IDENTIFIER}',
+                         on_error=on_error, flush_interval=flush_interval)
+        if reserve_error is not None:
+            self._fail(reserve_error)
+        self.add_metadata('orient_traj',
+                          parameters_record(parameters, package_version, self.run_name))
+        for name, type_name, qos in topics:
+            self.add_topic(name, type_name, qos)
+
+
+@atexit.register
+def _close_open_writers():
+    # A caller that forgets close() (or exits through an exception) still gets a whole file.
+    for writer in list(_OPEN_WRITERS):
+        writer.close()

@@ -21,6 +21,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f'{self.prog}: {message}\n')
 
 
+def _parse(parser, argv):
+    # argparse exits on a bad option or --help; callers want the status returned instead.
+    try:
+        return parser.parse_args(argv), None
+    except SystemExit as done:
+        return None, int(done.code or 0)
+
+
 def _fail(prog, message, status=2):
     sys.stderr.write(f'{prog}: {message}\n')
     return status
@@ -55,7 +63,9 @@ def info_main(argv=None):
     from orient_traj.bag import info as bag_info
 
     parser = info_parser()
-    args = parser.parse_args(argv)
+    args, status = _parse(parser, argv)
+    if args is None:
+        return status
     try:
         if args.reindex:
             for line in bag_info.reindex(args.bag):
@@ -114,7 +124,9 @@ def replay_main(argv=None):
 
     """
     parser = replay_parser()
-    args = parser.parse_args(argv)
+    args, status = _parse(parser, argv)
+    if args is None:
+        return status
     try:
         from orient_traj.ros import replay as bag_replay
 

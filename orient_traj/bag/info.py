@@ -145,7 +145,7 @@ def reindex(path):
     Parameters
     ----------
     path : str
-        The bag directory (or one ``.mcap`` file in it).
+        The bag directory, or one ``.mcap`` file: its directory becomes a bag of that file.
 
     Returns
     -------
@@ -153,10 +153,9 @@ def reindex(path):
         One line per thing done.
 
     """
-    bag_dir = os.path.abspath(path)
-    if os.path.isfile(bag_dir):
-        bag_dir = os.path.dirname(bag_dir)
-    reader = BagReader(bag_dir)
+    reader = BagReader(path)
+    # A file given alone makes, with its directory, a bag of that one file.
+    bag_dir = reader.path if os.path.isdir(reader.path) else os.path.dirname(reader.path)
     if not reader.topics:
         raise BagError(f'{bag_dir}: truncated beyond use: no channel is readable')
     files = [(os.path.relpath(item['path'], bag_dir), item['start'], item['end'],

@@ -212,7 +212,8 @@ def _check_number(name, value, minimum, strict):
         number = math.nan
     if not math.isfinite(number) or number < minimum or (strict and number <= minimum):
         rule = f'> {minimum:g}' if strict else f'>= {minimum:g}'
-        raise BagError(f'{name}: must be a finite number {rule}, got {value!r}')
+        shown = value if isinstance(value, str) and math.isnan(number) else number
+        raise BagError(f'{name}: must be a finite number {rule}, got {shown!r}')
     return number
 
 

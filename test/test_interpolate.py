@@ -286,12 +286,9 @@ def test_lin_matrix_reports_per_sample_defect_and_determinant():
     dets = np.linalg.det(blend)
     gram = np.linalg.norm(np.swapaxes(blend, 1, 2) @ blend - np.eye(3), axis=(1, 2))
     dist = np.linalg.norm(blend - polar(blend), axis=(1, 2))
-    names = [n for n in dir(traj) if not n.startswith('_')]
-    det_names = [n for n in names if 'det' in n.lower()]
-    defect_names = [n for n in names if 'defect' in n.lower() or 'orthonormal' in n.lower()]
-    assert det_names and defect_names, f'no per-sample determinant/defect among {names}'
-    got_det = np.asarray(getattr(traj, det_names[0]), dtype=float)
-    got_defect = np.asarray(getattr(traj, defect_names[0]), dtype=float)
+    # Issue 2 asks for these per sample; COMMON.md does not name them: the lead's names.
+    got_det = np.asarray(traj.matrix_det, dtype=float)
+    got_defect = np.asarray(traj.matrix_defect, dtype=float)
     assert got_det.shape == (50,) and got_defect.shape == (50,)
     assert np.allclose(got_det, dets, atol=1e-12)
     assert np.allclose(got_defect, gram, atol=1e-12) or np.allclose(got_defect, dist, atol=1e-12)

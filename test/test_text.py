@@ -3,6 +3,7 @@ import math
 import re
 import warnings
 
+from hypothesis import assume, given, settings, strategies as st
 import numpy as np
 import orient_traj as ot
 import pytest
@@ -10,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 H = float(math.sqrt(0.5))
 PAPER_MATRIX = np.array([[0.0, 1.0, 0.0], [H, 1.0, -H], [-H, 0.0, -H]])
+SEQUENCES = [a + b + c for a in 'xyz' for b in 'xyz' for c in 'xyz' if a != b != c]
 NUMBER = re.compile(r'[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?')
 
 
@@ -77,8 +79,7 @@ def test_every_kind_parses(text, want):
     assert_rotation(text, want, atol=1e-12)
 
 
-@pytest.mark.parametrize('seq', [a + b + c for a in 'xyz' for b in 'xyz' for c in 'xyz'
-                                 if a != b != c])
+@pytest.mark.parametrize('seq', SEQUENCES)
 def test_every_sequence_parses_intrinsic_and_extrinsic(seq):
     angles = [0.4, -1.1, 2.5]
     for s in (seq, seq.upper()):
@@ -121,6 +122,31 @@ def test_arithmetic(expr, value):
     assert same_rotation(got, want, 1e-14), (expr, got, want)
 
 
+ATOMS = st.one_of(st.integers(0, 99).map(str),
+                  st.sampled_from(['pi', '0.5', '2.25', '1e-1', '.75', '3.', '1.5E+1']))
+EXPRESSIONS = st.recursive(ATOMS, lambda inner: st.one_of(
+    st.tuples(inner, st.sampled_from('+-*/'), inner).map(' '.join),
+    inner.map('({})'.format),
+    inner.map('-{}'.format),
+), max_leaves=8)
+
+
+@settings(derandomize=True, max_examples=300, deadline=None, database=None)
+@given(expr=EXPRESSIONS)
+def test_property_arithmetic_follows_the_usual_precedence(expr):
+    # The grammar is a subset of Python's: Python's own evaluation of the generated text is
+    # the oracle (the text is made here, of digits, pi and + - * / ( ) only).
+    assume(expr.count('(') + expr.count('-') <= 16)
+    try:
+        value = eval(expr, {'__builtins__': {}}, {'pi': math.pi})  # noqa: S307
+    except ZeroDivisionError:
+        assume(False)
+    assume(abs(value) < 1e6)
+    got = ot.parse_orientation(f'rpy({expr}, 0, 0)')
+    want = Rotation.from_euler('xyz', [value, 0, 0]).as_quat()
+    assert same_rotation(got, want, 1e-9 * max(1.0, abs(value))), (expr, value)
+
+
 def test_whitespace_is_free():
     want = Rotation.from_euler('ZXZ', [0, 3 * math.pi / 4, -math.pi / 2]).as_quat()
     for text in ('euler_ZXZ(0,3*pi/4,-pi/2)', '  euler_ZXZ ( 0 , 3 * pi / 4 , - pi / 2 )  ',
@@ -146,9 +172,7 @@ def test_quoted_yaml_list_form_if_accepted_is_the_same_rotation():
 FORMAT_KINDS = ['quaternion', 'quaternion_wxyz', 'matrix', 'rpy', 'rpy_deg', 'axis_angle',
                 'axis_angle_deg', 'rotation_vector', 'rotation_vector_deg', 'euler_WUW',
                 'euler_WVW_deg'] + [
-    'euler_' + s + d for s in ('xyz', 'XYZ', 'zyx', 'ZYX', 'zxz', 'ZXZ', 'yzy', 'XZX', 'yxz',
-                               'ZXY', 'xzy', 'YZY')
-    for d in ('', '_deg')]
+    'euler_' + s + d for base in SEQUENCES for s in (base, base.upper()) for d in ('', '_deg')]
 
 
 @pytest.mark.parametrize('kind', FORMAT_KINDS)

@@ -1,6 +1,8 @@
 """Trajectories: ω, α, profiles, sampling rules, properties and the paper's Table 1 (issue 2)."""
 import json
 import re
+import subprocess
+import sys
 import tracemalloc
 import warnings
 
@@ -210,7 +212,9 @@ def test_trapezoidal_shape():
     assert np.isclose(np.trapezoid(speed, traj.t), THETA, rtol=1e-4)
 
 
-@pytest.mark.parametrize('v_max,a_max', [(1.5, 3.0), (1.2, None), (None, 4.0), (5.0, 20.0)])
+# The first three are feasible but tighter than the default shape (thirds: 1.5 rad/s,
+# 2.25 rad/s² for this turn); the last is loose.
+@pytest.mark.parametrize('v_max,a_max', [(1.45, 2.6), (1.2, None), (None, 2.1), (5.0, 20.0)])
 def test_trapezoidal_respects_limits(v_max, a_max):
     traj, s = z_turn('trapezoidal', n=801, max_velocity=v_max, max_acceleration=a_max)
     assert abs(s[-1] - 1) < 1e-14 and np.all(np.diff(s) > 0)
@@ -350,6 +354,16 @@ def test_orthonormalize_reaches_plan():
         warnings.simplefilter('ignore')
         traj = ot.plan('rpy(0, 0, 0)', paper, samples=5, orthonormalize=True)
     assert np.all(np.isfinite(traj.quaternions))
+
+
+def test_import_needs_no_ros_plotting_or_scipy():
+    # §5: importing the core must not import rclpy (or matplotlib); scipy is test-only.
+    code = ('import sys, orient_traj as ot; ot.plan("rpy(0, 0, 0)", "rpy(0, 0, 1)", samples=5); '
+            'print(sorted(m for m in ("rclpy", "matplotlib", "scipy", "quaternion") '
+            'if m in sys.modules))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert out.stdout.strip() == '[]', out.stdout
 
 
 # --- outputs: csv, dict, positions -------------------------------------------------------------

@@ -361,3 +361,46 @@ def test_gimbal_lock_rounding_never_gives_nan(seq):
     assert np.all(np.isfinite(got)) and np.all(np.isfinite(got_deg))
     for kind in ('axis_angle', 'rotation_vector', 'matrix'):
         assert np.all(np.isfinite(ot.from_quaternion(quats * scales[:, None], kind)))
+
+
+# --- the boundary rotations: half turns, quarter turns, identity -------------------------------
+
+def boundary_rotations():
+    """Return identity, half and quarter turns about axes and diagonals, as xyzw rows."""
+    axes = [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, -1], [1, 1, 1], [-1, 2, 0.5]]
+    vecs = [np.zeros(3)]
+    for axis in axes:
+        axis = np.array(axis, dtype=float) / np.linalg.norm(axis)
+        vecs += [axis * np.pi, -axis * np.pi, axis * np.pi / 2, -axis * np.pi / 2]
+    return Rotation.from_rotvec(vecs).as_quat()
+
+
+@pytest.mark.parametrize('seq', SEQUENCES)
+def test_boundary_rotations_keep_the_output_ranges(seq):
+    quats = boundary_rotations()
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', UserWarning)
+        got = ot.from_quaternion(quats, 'euler_' + seq)
+        want = scipy_euler(Rotation.from_quat(quats), seq)
+    assert np.all(np.isfinite(got))
+    lo, hi = (-np.pi / 2, np.pi / 2) if seq.lower() in TAIT_BRYAN else (0.0, np.pi)
+    bad = np.flatnonzero((got[:, 1] < lo - 1e-12) | (got[:, 1] > hi + 1e-12))
+    assert bad.size == 0, (f'middle angle out of [{lo:.4f}, {hi:.4f}]: quaternion {quats[bad[0]]}'
+                           f' -> {got[bad[0]]}, scipy {want[bad[0]]}')
+    assert np.all(np.abs(got[:, [0, 2]]) <= np.pi + 1e-12)
+    assert np.allclose(got[:, 1], want[:, 1], atol=1e-7, rtol=0)
+    assert_angles(got, want, atol=1e-7)
+    assert_same_rotation(ot.to_quaternion('euler_' + seq, got), quats, atol=1e-7)
+
+
+@pytest.mark.parametrize('kind', ['axis_angle', 'rotation_vector'])
+def test_boundary_rotations_axis_angle_ranges(kind):
+    quats = boundary_rotations()
+    got = ot.from_quaternion(quats, kind)
+    assert np.all(np.isfinite(got))
+    if kind == 'axis_angle':
+        assert np.all((got[:, 3] >= 0) & (got[:, 3] <= np.pi + 1e-12))
+        assert np.allclose(np.linalg.norm(got[:, :3], axis=1), 1.0, atol=1e-12)
+    else:
+        assert np.all(np.linalg.norm(got, axis=1) <= np.pi + 1e-12)
+    assert_same_rotation(ot.to_quaternion(kind, got), quats, atol=1e-12)

@@ -126,6 +126,20 @@ def test_alpha_is_the_derivative_of_omega(method, profile, start, goal, via):
     assert err[keep].max() <= 1e-4 * scale, f'max |α − dω/dt| = {err[keep].max():.3g}'
 
 
+@pytest.mark.parametrize('method,profile,start,goal,via', CASES)
+def test_omega_is_analytic_not_differenced(method, profile, start, goal, via):
+    # ω and α are functions of t alone: 5 coarse samples must carry the fine plan's values
+    # at the same instants (differencing samples could not).
+    fine, _ = fine_plan(method, profile, start, goal, via)
+    coarse = plan(start, goal, waypoints=list(via), method=method, profile=profile, samples=5,
+                  duration=2.0)
+    idx = np.arange(5) * 1000
+    assert np.allclose(coarse.t, fine.t[idx], atol=1e-15)
+    assert np.allclose(coarse.quaternions, fine.quaternions[idx], atol=1e-12)
+    assert np.allclose(coarse.angular_velocity, fine.angular_velocity[idx], atol=1e-10)
+    assert np.allclose(coarse.angular_acceleration, fine.angular_acceleration[idx], atol=1e-9)
+
+
 def test_omega_is_in_the_parent_frame_hand_value():
     # From 90° about x, turn 60° about the *parent* z: ω = (0, 0, π/3) rad/s over 1 s.
     q0 = Rotation.from_euler('x', 90, degrees=True)
@@ -275,6 +289,14 @@ def test_duration_and_rate_stream_rule(duration, rate, n):
     assert np.allclose(w, traj.metrics['path_angle'] / ((n - 1) / rate), rtol=1e-9)
 
 
+def test_numpy_and_int_arguments_are_accepted():
+    traj = plan('rpy(0, 0, 0)', 'rpy(0, 0, 1)', samples=np.int64(11), duration=2)
+    assert len(traj.t) == 11 and traj.t[-1] == 2.0
+    traj = plan('rpy(0, 0, 0)', 'rpy(0, 0, 1)', duration=np.float64(1.0), rate=np.int32(10),
+                waypoints=('rpy(0, 0, 0.5)',))
+    assert len(traj.t) == 11 and np.allclose(traj.t, np.arange(11) / 10)
+
+
 def test_all_three_agreeing_is_accepted():
     traj = plan('rpy(0, 0, 0)', 'rpy(0, 0, 1)', samples=31, duration=1.0, rate=30.0)
     assert len(traj.t) == 31 and np.allclose(traj.t, np.arange(31) / 30.0)
@@ -375,10 +397,21 @@ def test_csv_dict_and_positions():
     table = np.array([[float(x) for x in line.split(',')] for line in lines[1:]])
     want = np.column_stack([traj.t, traj.quaternions, traj.angular_velocity, traj.speed])
     assert table.shape == (9, 9) and np.allclose(table, want, rtol=1e-15, atol=1e-15)
-    text = json.dumps(traj.to_dict())
-    assert 'quaternions' in json.loads(text) or 't' in json.loads(text)
+    # Strict JSON (no NaN/Infinity), also for a motionless plan.
+    for t in (traj, plan('rpy(0, 0, 1)', 'rpy(0, 0, 1)', samples=4)):
+        assert isinstance(json.loads(json.dumps(t.to_dict(), allow_nan=False)), dict)
     assert traj.positions.shape == (9, 3) and np.array_equal(traj.positions, np.zeros((9, 3)))
     assert traj.method == 'slerp' and traj.profile == 'linear'
+
+
+def test_positions_come_from_4x4_matrices():
+    start = 'matrix(1, 0, 0, 1, 0, 1, 0, 2, 0, 0, 1, 3, 0, 0, 0, 1)'
+    goal = 'matrix(0, -1, 0, -1, 1, 0, 0, 0, 0, 0, 1, 0.5, 0, 0, 0, 1)'
+    traj = plan(start, goal, samples=11)
+    assert traj.positions.shape == (11, 3)
+    assert np.allclose(traj.positions[0], [1, 2, 3], atol=1e-15)
+    assert np.allclose(traj.positions[-1], [-1, 0, 0.5], atol=1e-15)
+    assert np.all(np.isfinite(traj.positions))
 
 
 def test_speed_is_the_papers_v():
@@ -426,6 +459,21 @@ def test_property_unit_endpoints_continuity(q0, q1, method, profile, n):
     assert np.all(np.sum(q[1:] * q[:-1], axis=1) >= 0), 'sign flip between samples'
     for name in ('angular_velocity', 'angular_acceleration', 'speed'):
         assert np.all(np.isfinite(getattr(traj, name))), name
+
+
+@PROPERTY
+@given(points=st.lists(unit_quaternions, min_size=3, max_size=6), method=st.sampled_from(METHODS),
+       k=st.integers(1, 12))
+def test_property_waypoints_are_samples(points, method, k):
+    segments = len(points) - 1
+    traj = plan(points[0], points[-1], waypoints=points[1:-1], method=method,
+                samples=k * segments + 1)
+    q = traj.quaternions
+    for i, p in enumerate(points):
+        assert same_rotation(q[k * i], p, 1e-9), (i, q[k * i], p)
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12, rtol=0)
+    assert np.all(np.sum(q[1:] * q[:-1], axis=1) >= 0), 'sign flip between samples'
+    assert np.all(np.isfinite(traj.angular_velocity))
 
 
 @PROPERTY

@@ -42,13 +42,15 @@ def _messages(count):
     return out
 
 
-def _write(bag_dir, messages, flush_interval=0.25):
-    writer = BagWriter(bag_dir, flush_interval=flush_interval)
+def _write(bag_dir, messages, chunk_per_message=False):
+    writer = BagWriter(bag_dir)
     for name, type_name, qos in TOPICS:
         writer.add_topic(name, type_name, qos)
     writer.add_metadata('orient_traj', {'goal': 'rpy(0, 0, 1)', 'package_version': '0.1.0'})
     for topic, data, ns in messages:
         writer.write(topic, data, ns)
+        if chunk_per_message:
+            writer.flush()
     writer.close()
     assert writer.error is None
 
@@ -58,7 +60,7 @@ def chunked(tmp_path_factory):
     """Write a bag of one chunk per message, so that every cut lands near a chunk end."""
     bag = str(tmp_path_factory.mktemp('bags') / 'chunked')
     messages = _messages(150)
-    _write(bag, messages, flush_interval=0.0)
+    _write(bag, messages, chunk_per_message=True)
     return bag, messages
 
 

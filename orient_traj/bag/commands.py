@@ -15,10 +15,10 @@ from orient_traj.errors import OrientationError
 
 
 class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (``prog: message``), exit 2."""
+    """An argument parser whose errors are one line (``prog: error: message``), exit 2."""
 
     def error(self, message):
-        self.exit(2, f'{self.prog}: {message}\n')
+        self.exit(2, f'{self.prog}: error: {message}\n')
 
 
 def _parse(parser, argv):
@@ -30,7 +30,7 @@ def _parse(parser, argv):
 
 
 def _fail(prog, message, status=2):
-    sys.stderr.write(f'{prog}: {message}\n')
+    sys.stderr.write(f'{prog}: error: {message}\n')
     return status
 
 

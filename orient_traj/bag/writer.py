@@ -8,7 +8,7 @@ Two levels:
     ``metadata.yaml`` (version 9).  ``add_topic(name, type_name, qos)`` declares a topic
     (``qos`` an ``rclpy.qos.QoSProfile``), ``write(topic, data, stamp_ns)`` queues one
     serialized message, ``add_metadata(name, {str: str})`` queues an MCAP metadata
-    record, ``close()`` (alias ``finish()``; safe to call twice; also on leaving a
+    record, ``flush()`` queues the end of the current chunk, ``close()`` (alias ``finish()``; safe to call twice; also on leaving a
     ``with`` block) writes the summary and ``metadata.yaml``.
 
 ``Recorder(record_dir, run_name, topics, parameters, package_version)``
@@ -57,6 +57,8 @@ METADATA_VERSION = 9
 METADATA_FILE = 'metadata.yaml'
 #: Seconds between forced chunk ends: the most a SIGKILL can lose.
 FLUSH_INTERVAL = 0.25
+# How long the thread lets messages gather before it writes them (seconds).
+BATCH_INTERVAL = 0.01
 # A backstop on chunk size for bursts (a whole Path or MarkerArray goes in one message).
 CHUNK_SIZE = 256 * 1024
 # rosbag2 writes this starting time for a bag without messages (time_point::max()).
@@ -385,6 +387,10 @@ class BagWriter:
             raise BagError(f'metadata {name}: keys and values must be strings, got {bad[0]!r}')
         self._put((self._write_metadata, name, dict(data)))
 
+    def flush(self):
+        """Queue the end of the current chunk: what came before reaches the file next."""
+        self._put((self._flush_now,))
+
     def close(self, timeout=30.0):
         """
         Write what is queued, the summary and metadata.yaml; safe to call twice.
@@ -450,6 +456,9 @@ class BagWriter:
         if self._end is None or stamp_ns > self._end:
             self._end = stamp_ns
 
+    def _flush_now(self):
+        self._writer.flush()
+
     def _write_metadata(self, name, data):
         self._writer.add_metadata(name, data)
 
@@ -460,30 +469,47 @@ class BagWriter:
               'type_description_hash': topic.hash, 'message_count': topic.count}
              for topic in self._order])
 
+    def _next_batch(self, deadline):
+        try:
+            first = self._queue.get(
+                timeout=None if deadline is None else max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            return []
+        # One wake-up per batch, not per message: at 1 kHz on several topics the thread
+        # switches would cost more than the writing.
+        time.sleep(min(BATCH_INTERVAL, self._flush_interval))
+        batch = [first]
+        try:
+            while True:
+                batch.append(self._queue.get_nowait())
+        except queue.Empty:
+            return batch
+
     def _run(self):
-        get = self._queue.get
         interval = self._flush_interval
         deadline = None
-        while True:
-            try:
-                item = get(timeout=None if deadline is None
-                           else max(0.0, deadline - time.monotonic()))
-            except queue.Empty:
-                item = ()
-            if item and item[0] is None:
-                break
-            if self.error is None:
-                try:
-                    if item:
+        running = True
+        while running:
+            batch = self._next_batch(deadline)
+            for item in batch:
+                if item[0] is None:
+                    running = False
+                    break
+                if self.error is None:
+                    try:
                         item[0](*item[1:])
-                        if deadline is None:
-                            deadline = time.monotonic() + interval
-                    if deadline is not None and time.monotonic() >= deadline:
-                        self._writer.flush()
-                        deadline = None
-                except Exception as err:  # noqa: B902 - any failure must stay in this thread
+                    except Exception as err:  # noqa: B902 - failures stay in this thread
+                        self._fail(err)
+            if self.error is not None:
+                deadline = None
+                continue
+            if batch and deadline is None:
+                deadline = time.monotonic() + interval
+            if running and deadline is not None and time.monotonic() >= deadline:
+                try:
+                    self._writer.flush()
+                except Exception as err:  # noqa: B902 - failures stay in this thread
                     self._fail(err)
-            elif not item:
                 deadline = None
         self._finish()
 

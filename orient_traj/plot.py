@@ -1,0 +1,368 @@
+"""The paper's figures as PNG files, drawn headless from plain arrays (matplotlib on use)."""
+import os
+
+import numpy as np
+
+from orient_traj.errors import fail
+from orient_traj.rotations.kinds import from_quaternion
+
+AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')
+AXIS_NAMES = ('x', 'y', 'z')
+# Distinct dashes, so that components which coincide (ωx = ωy on Table 1) stay visible.
+AXIS_STYLES = ('-', '--', '-.')
+SERIES_COLORS = ('tab:orange', 'tab:purple', 'tab:cyan', 'tab:green', 'tab:red', 'tab:brown',
+                 'tab:pink', 'tab:olive', 'tab:blue', 'tab:gray')
+# Each curve its own dashes too: coinciding curves (slerp and squad) both stay visible.
+SERIES_STYLES = ('-', '--', '-.', (0, (6, 2)), ':')
+V_LABEL = 'V (chord between unit quaternions)'
+DPI = 100
+
+
+def _figure(width, height):
+    """Return a matplotlib Figure bound to no GUI and no pyplot state (headless)."""
+    from matplotlib.figure import Figure
+    return Figure(figsize=(width, height), dpi=DPI, layout='constrained')
+
+
+def _wrap(title, width_inches):
+    """Wrap each line of a title to what fits across the figure."""
+    import textwrap
+    width = max(int(width_inches * 11), 30)
+    return '\n'.join(textwrap.fill(line, width) for line in title.split('\n'))
+
+
+def _save(fig, path):
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fig.savefig(path, format='png')
+    return path
+
+
+def _array(name, value, width):
+    """Return ``value`` as a finite float array of shape (N, width) (or (N,) if width is 0)."""
+    a = np.asarray(value, dtype=float)
+    shape = (None,) if width == 0 else (None, width)
+    if a.ndim != len(shape) or (width and a.shape[1] != width) or len(a) < 1:
+        fail(name, f'must be an array of shape {shape} with at least one row',
+             f'shape {a.shape}')
+    if not np.isfinite(a).all():
+        fail(name, 'must be finite', f'{np.count_nonzero(~np.isfinite(a))} NaN/inf values')
+    return a
+
+
+def axis_tips(quaternions):
+    """
+    Compute where the rotated x, y and z axes point.
+
+    Parameters
+    ----------
+    quaternions : array_like, shape (N, 4)
+        Unit quaternions x, y, z, w.
+
+    Returns
+    -------
+    ndarray, shape (3, N, 3)
+        ``tips[k, i]`` is R(q_i)·e_k, a point on the unit sphere.
+
+    """
+    q = _array('quaternions', quaternions, 4)
+    matrices = from_quaternion(q, 'matrix').reshape(-1, 3, 3)
+    return np.moveaxis(matrices, 2, 0)
+
+
+def _wire_sphere(ax, *, alpha=0.4):
+    u = np.linspace(0, 2 * np.pi, 25)
+    v = np.linspace(0, np.pi, 13)
+    ax.plot_wireframe(np.outer(np.cos(u), np.sin(v)), np.outer(np.sin(u), np.sin(v)),
+                      np.outer(np.ones_like(u), np.cos(v)), color='0.45', linewidth=0.5,
+                      alpha=alpha)
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_zlim(-1.05, 1.05)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel('x')
+    ax.set_ylabel('y')
+    ax.set_zlabel('z')
+
+
+def _draw_traces(ax, tips, *, legend=True):
+    for k, (color, name) in enumerate(zip(AXIS_COLORS, AXIS_NAMES)):
+        path = tips[k]
+        ax.plot(path[:, 0], path[:, 1], path[:, 2], color=color, linewidth=1.8,
+                marker='.', markersize=3, label=f"{name}' axis tip")
+        ax.scatter(*path[0], color=color, marker='o', s=36, edgecolors='k')
+        ax.scatter(*path[-1], color=color, marker='s', s=36, edgecolors='k')
+    if legend:
+        ax.legend(loc='upper left', fontsize='small', title='○ start  □ goal',
+                  title_fontsize='small')
+
+
+def sphere_trace(quaternions, path, *, title='Unit-sphere trace'):
+    """
+    Draw the traces of the rotated axis tips on a wireframe unit sphere (paper figs 6, 8, 10).
+
+    Parameters
+    ----------
+    quaternions : array_like, shape (N, 4)
+        The trajectory, unit quaternions x, y, z, w.
+    path : str
+        The PNG file to write (its directory is created).
+    title : str, keyword-only
+        The figure's title.
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    """
+    tips = axis_tips(quaternions)
+    fig = _figure(7, 6.5)
+    ax = fig.add_subplot(projection='3d')
+    _wire_sphere(ax)
+    _draw_traces(ax, tips)
+    ax.set_title(_wrap(f'{title}\nrotated axes R(q)·e on the unit sphere (unitless), '
+                       f'{tips.shape[1]} samples', 7))
+    return _save(fig, path)
+
+
+def speed_profile(speed, path, *, title='Speed V per sample'):
+    """
+    Plot the paper's V per sample (paper figs 4, 5, 9, 11).
+
+    Parameters
+    ----------
+    speed : array_like, shape (N,)
+        V of each sample: the mean chordal distance to its neighbours.
+    path : str
+        The PNG file to write.
+    title : str, keyword-only
+        The figure's title.
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    """
+    v = _array('speed', speed, 0)
+    fig = _figure(8, 4.5)
+    ax = fig.add_subplot()
+    ax.plot(np.arange(len(v)), v, '.-', color='tab:blue', linewidth=1.2)
+    _speed_axes(ax, v)
+    inner = v[1:-1] if len(v) > 2 else v
+    spread = inner.max() / inner.min() if inner.min() > 0 else float('inf')
+    ax.set_title(_wrap(f'{title}\nV(q_i) = (‖q_i − q_(i−1)‖ + ‖q_i − q_(i+1)‖) / 2, '
+                       f'max/min over interior samples = {spread:.4g}', 8))
+    return _save(fig, path)
+
+
+def _speed_axes(ax, v, top=None):
+    # From zero, so that a constant speed looks constant instead of magnifying rounding.
+    top = float(np.max(v)) if top is None else top
+    ax.set_ylim(0, 1.15 * top if top > 0 else 1.0)
+    ax.set_xlabel('sample i')
+    ax.set_ylabel(V_LABEL)
+    ax.grid(True, alpha=0.3)
+
+
+def angular_rates(t, angular_velocity, angular_acceleration, path, *,
+                  title='Angular velocity and acceleration', alpha_note=None):
+    """
+    Plot the components and norms of ω and α over time (parent frame).
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times, s.
+    angular_velocity : array_like, shape (N, 3)
+        ω, rad/s.
+    angular_acceleration : array_like, shape (N, 3)
+        α, rad/s².
+    path : str
+        The PNG file to write.
+    title : str, keyword-only
+        The figure's title.
+    alpha_note : str, optional, keyword-only
+        How α was obtained when it is not the planner's analytic value (shown on its panel).
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    """
+    t = _array('t', t, 0)
+    omega = _array('angular_velocity', angular_velocity, 3)
+    alpha = _array('angular_acceleration', angular_acceleration, 3)
+    if not len(t) == len(omega) == len(alpha):
+        fail('angular_rates', 't, angular_velocity and angular_acceleration must have as many '
+             'rows', f'{len(t)}, {len(omega)}, {len(alpha)}')
+    fig = _figure(9, 6.5)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for ax, values, symbol, unit in ((top, omega, 'ω', 'rad/s'),
+                                     (bottom, alpha, 'α', 'rad/s²')):
+        for k, (color, name) in enumerate(zip(AXIS_COLORS, AXIS_NAMES)):
+            ax.plot(t, values[:, k], color=color, linestyle=AXIS_STYLES[k], linewidth=1.4,
+                    label=f'{symbol}{name}')
+        ax.plot(t, np.linalg.norm(values, axis=1), color='k', linewidth=2.0,
+                label=f'|{symbol}|')
+        ax.set_ylabel(f'{symbol} ({unit})')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
+    top.set_title('ω, parent frame')
+    bottom.set_title('α, parent frame' + (f' — {alpha_note}' if alpha_note else ''))
+    bottom.set_xlabel('t (s)')
+    fig.suptitle(_wrap(title, 9))
+    return _save(fig, path)
+
+
+def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
+    """
+    Draw the body frame at a few instants beside the fixed frame (paper figs 1, 3, 12).
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times, s.
+    quaternions : array_like, shape (N, 4)
+        Unit quaternions x, y, z, w.
+    path : str
+        The PNG file to write.
+    instants : int, keyword-only
+        How many evenly spaced samples to draw, the first and the last included.
+    title : str, keyword-only
+        The figure's title.
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    """
+    t = _array('t', t, 0)
+    tips = axis_tips(quaternions)
+    if len(t) != tips.shape[1]:
+        fail('moving_frame', 't and quaternions must have as many rows',
+             f'{len(t)} and {tips.shape[1]}')
+    count = min(int(instants), len(t))
+    picks = np.unique(np.round(np.linspace(0, len(t) - 1, max(count, 1))).astype(int))
+    fig = _figure(3.2 * len(picks), 3.9)
+    for n, i in enumerate(picks):
+        ax = fig.add_subplot(1, len(picks), n + 1, projection='3d')
+        _wire_sphere(ax, alpha=0.2)
+        for k, (color, name) in enumerate(zip(AXIS_COLORS, AXIS_NAMES)):
+            fixed = np.eye(3)[k]
+            ax.plot(*np.stack([np.zeros(3), fixed]).T, color=color, linestyle=':',
+                    linewidth=1.0, alpha=0.6)
+            tip = tips[k, i]
+            ax.quiver(0, 0, 0, *tip, color=color, linewidth=2.2, arrow_length_ratio=0.15)
+            ax.text(*(1.12 * tip), f"{name}'", color=color, fontsize='small')
+            # The tip's path so far: where this axis has been.
+            ax.plot(*tips[k, :i + 1].T, color=color, linewidth=0.8, alpha=0.5)
+        ax.set_title(f't = {t[i]:.3g} s (sample {i})', fontsize='medium')
+    fig.suptitle(_wrap(f'{title}\ndotted: fixed frame x, y, z; arrows: rotated frame; '
+                       'thin lines: axis tips so far', 3.2 * len(picks)))
+    return _save(fig, path)
+
+
+def compare_traces(names, quaternions, speeds, path, *, title='Methods compared'):
+    """
+    Draw several trajectories side by side: sphere traces above, V per sample below.
+
+    Parameters
+    ----------
+    names : sequence of str
+        One label per trajectory.
+    quaternions : sequence of array_like, each shape (N_j, 4)
+        The trajectories, unit quaternions x, y, z, w.
+    speeds : sequence of array_like, each shape (N_j,)
+        V of each trajectory.
+    path : str
+        The PNG file to write.
+    title : str, keyword-only
+        The figure's title.
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    """
+    names = list(names)
+    if not len(names) == len(quaternions) == len(speeds) or not names:
+        fail('compare_traces', 'needs as many names, quaternion arrays and speed arrays, '
+             'at least one', f'{len(names)}, {len(quaternions)}, {len(speeds)}')
+    tips = [axis_tips(q) for q in quaternions]
+    speeds = [_array(f'speeds[{j}]', v, 0) for j, v in enumerate(speeds)]
+    top = max(float(v.max()) for v in speeds)
+    columns = len(names)
+    fig = _figure(3.4 * columns, 7.2)
+    for j, name in enumerate(names):
+        ax = fig.add_subplot(2, columns, j + 1, projection='3d')
+        _wire_sphere(ax, alpha=0.25)
+        _draw_traces(ax, tips[j], legend=j == 0)
+        ax.set_title(name)
+        ax = fig.add_subplot(2, columns, columns + j + 1)
+        v = speeds[j]
+        ax.plot(np.arange(len(v)), v, '.-', color='tab:blue', linewidth=1.0, markersize=3)
+        _speed_axes(ax, v, top)
+        if j:
+            ax.set_ylabel('')
+        inner = v[1:-1] if len(v) > 2 else v
+        spread = inner.max() / inner.min() if inner.min() > 0 else float('inf')
+        ax.set_title(f'{name}: V max/min = {spread:.3g}', fontsize='medium')
+    fig.suptitle(_wrap(f'{title}\nabove: rotated axis tips on the unit sphere (unitless); '
+                       'below: speed V per sample, same scale', 3.4 * columns))
+    return _save(fig, path)
+
+
+def compare_rates(names, times, angular_velocities, path, *, angular_accelerations=None,
+                  title='Angular velocity norms'):
+    """
+    Plot |ω| (and |α| if given) of several trajectories over time, one curve each.
+
+    Parameters
+    ----------
+    names : sequence of str
+        One label per trajectory.
+    times : sequence of array_like, each shape (N_j,)
+        Sample times, s.
+    angular_velocities : sequence of array_like, each shape (N_j, 3)
+        ω, rad/s.
+    path : str
+        The PNG file to write.
+    angular_accelerations : sequence of array_like, each shape (N_j, 3), keyword-only
+        α, rad/s²; adds a second panel.
+    title : str, keyword-only
+        The figure's title.
+
+    Returns
+    -------
+    str
+        ``path``.
+
+    """
+    names = list(names)
+    panels = [('ω', 'rad/s', angular_velocities)]
+    if angular_accelerations is not None:
+        panels.append(('α', 'rad/s²', angular_accelerations))
+    if not names or any(len(values) != len(names) for _, _, values in panels) \
+            or len(times) != len(names):
+        fail('compare_rates', 'needs one time, ω (and α) array per name',
+             f'{len(names)} names, {len(times)} time arrays')
+    fig = _figure(9, 3.4 * len(panels) + 0.6)
+    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    for ax, (symbol, unit, values) in zip(axes, panels):
+        for j, name in enumerate(names):
+            t = _array(f'times[{j}]', times[j], 0)
+            a = _array(f'{symbol}[{j}]', values[j], 3)
+            ax.plot(t, np.linalg.norm(a, axis=1), color=SERIES_COLORS[j % len(SERIES_COLORS)],
+                    linestyle=SERIES_STYLES[j % len(SERIES_STYLES)], linewidth=1.8,
+                    label=name)
+        ax.set_ylabel(f'|{symbol}| ({unit})')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
+    axes[-1].set_xlabel('t (s)')
+    fig.suptitle(_wrap(title, 9))
+    return _save(fig, path)

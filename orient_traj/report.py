@@ -1,0 +1,464 @@
+"""The `plot` and `compare` sub-commands: the paper's figures and metrics from plans and bags."""
+import argparse
+import collections
+import json
+import math
+import os
+import struct
+import sys
+
+import numpy as np
+
+from orient_traj import plot
+from orient_traj.errors import OrientationError
+from orient_traj.rotations.quaternion import quaternion_conjugate, quaternion_multiply
+from orient_traj.trajectory import chordal_speed, CSV_COLUMNS, METHODS, plan
+
+USAGE_ERROR = 2
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+METRIC_COLUMNS = ('method', 'path_angle', 'speed_spread', 'max_angular_velocity',
+                  'max_angular_acceleration', 'orthonormality_defect')
+METRIC_UNITS = {'path_angle': 'rad', 'speed_spread': 'max/min of V over interior samples',
+                'max_angular_velocity': 'rad/s', 'max_angular_acceleration': 'rad/s²',
+                'orthonormality_defect': '‖MᵀM − I‖ (Frobenius) of the raw lin_matrix M'}
+DIFFERENCED_ALPHA = 'α by differencing ω over t (numpy.gradient), not analytic'
+QUATERNION_NORM_TOLERANCE = 1e-2
+ORIENTATION_TYPE = 'geometry_msgs/msg/QuaternionStamped'
+TWIST_TYPE = 'geometry_msgs/msg/TwistStamped'
+PLOT_FILES = ('sphere.png', 'speed.png', 'rates.png', 'frames.png')
+
+#: What ``plot`` draws: arrays as :class:`~orient_traj.trajectory.Trajectory` names them,
+#: a label for the titles and how α was obtained (None: analytic).
+Series = collections.namedtuple(
+    'Series', 't quaternions angular_velocity angular_acceleration speed label alpha_note')
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message):
+        """Print one line naming the problem and exit with status 2."""
+        self.exit(USAGE_ERROR, f'{self.prog}: error: {message}\n')
+
+
+def _bad(source, rule):
+    raise OrientationError(f'{source}: {rule}')
+
+
+def _check_series(source, t, quaternions, omega, alpha, speed):
+    """Validate loaded arrays (shapes, finiteness, times, unit quaternions); return them."""
+    n = len(t)
+    if n < 2:
+        _bad(source, f'needs at least 2 samples, got {n}')
+    for name, array, width in (('quaternions', quaternions, 4), ('angular_velocity', omega, 3),
+                               ('angular_acceleration', alpha, 3), ('speed', speed, None)):
+        if array is None:
+            continue
+        expected = (n,) if width is None else (n, width)
+        if array.shape != expected:
+            _bad(source, f'{name} must have shape {expected} like t, got {array.shape}')
+        bad = np.flatnonzero(~np.isfinite(array.reshape(n, -1)).all(axis=1))
+        if bad.size:
+            _bad(source, f'{name} must be finite, sample {bad[0]} is not')
+    if not np.isfinite(t).all():
+        _bad(source, f't must be finite, sample {np.flatnonzero(~np.isfinite(t))[0]} is not')
+    steps = np.diff(t)
+    if (steps <= 0).any():
+        i = int(np.flatnonzero(steps <= 0)[0])
+        _bad(source, f't must increase from sample to sample, sample {i + 1} has '
+             f't = {t[i + 1]!r} after {t[i]!r}')
+    norms = np.linalg.norm(quaternions, axis=1)
+    off = np.abs(norms - 1)
+    if (off > QUATERNION_NORM_TOLERANCE).any():
+        i = int(np.argmax(off))
+        _bad(source, f'quaternions must be unit (norm within {QUATERNION_NORM_TOLERANCE:g} '
+             f'of 1), sample {i} has norm {norms[i]:.6g}')
+    return quaternions / norms[:, None]
+
+
+def _sign_continuous(quaternions):
+    flips = np.einsum('ij,ij->i', quaternions[1:], quaternions[:-1]) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2, -1.0, 1.0)])
+    return quaternions * sign[:, None]
+
+
+def _load_csv(source, text):
+    lines = text.splitlines()
+    expected = ','.join(CSV_COLUMNS)
+    header = lines[0].strip().replace(' ', '') if lines else ''
+    if header != expected:
+        _bad(source, f'not a plan csv: line 1 must be the header {expected}, '
+             f'got {lines[0][:60]!r}')
+    numbered = [(n, line) for n, line in enumerate(lines[1:], start=2) if line.strip()]
+    rows = [line.split(',') for _, line in numbered]
+    for (n, line), row in zip(numbered, rows):
+        if len(row) != len(CSV_COLUMNS):
+            _bad(source, f'line {n}: expected {len(CSV_COLUMNS)} comma-separated values, got '
+                 f'{len(row)}' + (' (the file is truncated)' if n == len(lines) else ''))
+    try:
+        data = np.array(rows, dtype=float).reshape(-1, len(CSV_COLUMNS))
+    except ValueError:
+        for (n, _), row in zip(numbered, rows):
+            for value in row:
+                try:
+                    float(value)
+                except ValueError:
+                    _bad(source, f'line {n}: expected numbers, got {value.strip()[:30]!r}')
+        raise
+    t, omega = data[:, 0], data[:, 5:8]
+    q = _check_series(source, t, data[:, 1:5], omega, None, data[:, 8])
+    alpha = _derivative(omega, t)
+    return Series(t, q, omega, alpha, data[:, 8], f'plan csv {os.path.basename(source)}',
+                  DIFFERENCED_ALPHA)
+
+
+def _load_json(source, text):
+    try:
+        record = json.loads(text)
+    except json.JSONDecodeError as err:
+        _bad(source, f'not valid JSON (truncated?): {err.msg} at line {err.lineno} column '
+             f'{err.colno}')
+    if not isinstance(record, dict):
+        _bad(source, f'not a plan json: expected an object, got {type(record).__name__}')
+    missing = [k for k in ('t', 'quaternions', 'angular_velocity', 'speed') if k not in record]
+    if missing:
+        _bad(source, f'not a plan json: missing {", ".join(missing)}')
+    arrays = {}
+    for key in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'speed'):
+        if key not in record:
+            continue
+        try:
+            arrays[key] = np.array(record[key], dtype=float)
+        except (TypeError, ValueError):
+            _bad(source, f'{key} must be a list of numbers (or of rows of numbers)')
+    t = arrays['t']
+    if t.ndim != 1:
+        _bad(source, f't must be a list of numbers, got shape {t.shape}')
+    alpha = arrays.get('angular_acceleration')
+    q = _check_series(source, t, arrays['quaternions'], arrays['angular_velocity'], alpha,
+                      arrays['speed'])
+    note = None
+    if alpha is None:
+        alpha, note = _derivative(arrays['angular_velocity'], t), DIFFERENCED_ALPHA
+    label = ' '.join(str(record[k]) for k in ('method', 'profile') if record.get(k))
+    return Series(t, q, arrays['angular_velocity'], alpha, arrays['speed'],
+                  label or f'plan json {os.path.basename(source)}', note)
+
+
+def _pick_topic(source, topics, suffix, type_name):
+    names = [name for name, info in topics.items()
+             if name.endswith(suffix) and info.type == type_name]
+    if len(names) > 1:
+        print(f'orient-traj plot: note: {source}: several {suffix} topics, plotting '
+              f'{names[0]} (others: {", ".join(names[1:])})', file=sys.stderr)
+    return names[0] if names else None
+
+
+def _derivative(values, t):
+    """Differentiate samples over t: central differences, second order at the ends too."""
+    return np.gradient(values, t, axis=0, edge_order=2 if len(t) > 2 else 1)
+
+
+def _omega_from_quaternions(t, q):
+    """Return ω = 2·q̇·q* in the parent frame, q̇ by differencing (a bag without twists)."""
+    dq = _derivative(q, t)
+    return 2 * quaternion_multiply(dq, quaternion_conjugate(q))[:, :3]
+
+
+def _load_bag(source):
+    from mcap.exceptions import McapError
+
+    from orient_traj.bag.reader import BagReader
+    reader = BagReader(source)
+    cut = ' (the recording is truncated)' if reader.truncated else ''
+    orientation = _pick_topic(source, reader.topics, '/orientation', ORIENTATION_TYPE)
+    if orientation is None:
+        found = ', '.join(f'{n} ({i.type})' for n, i in reader.topics.items()) or 'none'
+        _bad(source, f'no topic ending in /orientation of type {ORIENTATION_TYPE}; topics: '
+             f'{found}{cut}')
+    twist = _pick_topic(source, reader.topics, '/twist', TWIST_TYPE)
+
+    from geometry_msgs.msg import QuaternionStamped, TwistStamped
+    from rclpy.serialization import deserialize_message
+    stamps, quats, omega_at = [], [], {}
+    try:
+        for message in reader.messages([orientation] + ([twist] if twist else [])):
+            is_twist = message.topic == twist
+            try:
+                msg = deserialize_message(message.data,
+                                          TwistStamped if is_twist else QuaternionStamped)
+            except RuntimeError as err:
+                _bad(source, f'{message.topic}: a message at log time {message.log_time} ns '
+                     f'does not deserialize as {message.type}: {str(err).split(",")[0]}')
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if is_twist:
+                omega_at[ns] = (msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z)
+            else:
+                stamps.append(ns)
+                quats.append((msg.quaternion.x, msg.quaternion.y, msg.quaternion.z,
+                              msg.quaternion.w))
+    except OrientationError:
+        raise
+    except (McapError, EOFError, ValueError, struct.error) as err:
+        _bad(source, f'unreadable messages ({type(err).__name__}: {err})')
+    if len(stamps) < 2:
+        _bad(source, f'{orientation}: needs at least 2 messages, got {len(stamps)}{cut}')
+    order = np.argsort(stamps, kind='stable')
+    stamps = np.array(stamps, dtype=np.int64)[order]
+    q = np.array(quats, dtype=float)[order]
+    # A run cut short may have an orientation without its twist: plot the common samples.
+    both = np.array([ns in omega_at for ns in stamps.tolist()])
+    omega = omega_note = None
+    if both.sum() >= 2:
+        stamps, q = stamps[both], q[both]
+        omega = np.array([omega_at[ns] for ns in stamps.tolist()], dtype=float)
+    t = (stamps - stamps[0]) / 1e9
+    q = _check_series(source, t, q, omega, None, None)
+    q = _sign_continuous(q)
+    if omega is None:
+        omega = _omega_from_quaternions(t, q)
+        omega_note = 'no twists recorded: ω from differencing the quaternions'
+    alpha = _derivative(omega, t)
+    parameters = reader.metadata.get('orient_traj', {})
+    label = ' '.join(parameters[k] for k in ('method', 'profile') if parameters.get(k))
+    label = f'{label} — {orientation}' if label else orientation
+    if reader.truncated:
+        label += ' (truncated recording)'
+        print(f'orient-traj plot: note: {source} is truncated (a killed run?): plotting the '
+              f'{len(t)} samples readable up to its last complete chunk', file=sys.stderr)
+    note = DIFFERENCED_ALPHA if omega_note is None else f'{omega_note}; {DIFFERENCED_ALPHA}'
+    return Series(t, q, omega, alpha, chordal_speed(q), label, note)
+
+
+def load_series(source):
+    """
+    Read what ``plot`` draws from a ``plan`` csv/json file, a bag directory or an .mcap file.
+
+    Parameters
+    ----------
+    source : str
+        The path.
+
+    Returns
+    -------
+    Series
+        t (s), quaternions (x, y, z, w), ω (rad/s), α (rad/s²), V, a label, and a note
+        saying how α was obtained if it was not analytic.
+
+    Raises
+    ------
+    OrientationError
+        A one-line message naming ``source`` and what is wrong with it.
+
+    """
+    if os.path.isdir(source):
+        return _load_bag(source)
+    try:
+        with open(source, 'rb') as stream:
+            data = stream.read()
+    except OSError as err:
+        _bad(source, f'cannot read: {err.strerror or err}')
+    if data.startswith(MCAP_MAGIC) or source.endswith('.mcap'):
+        return _load_bag(source)
+    if not data.strip():
+        _bad(source, 'is empty: expected a plan csv or json, a bag directory or an .mcap file')
+    try:
+        text = data.decode('utf-8')
+    except UnicodeDecodeError as err:
+        _bad(source, f'not a plan csv or json: not UTF-8 text (byte {err.start})')
+    if text.lstrip().startswith(('{', '[')):
+        return _load_json(source, text)
+    return _load_csv(source, text)
+
+
+def plot_series(series, output_dir):
+    """
+    Write the figures of one trajectory into ``output_dir``.
+
+    Parameters
+    ----------
+    series : Series
+        What to draw (see :func:`load_series`).
+    output_dir : str
+        Created if needed.
+
+    Returns
+    -------
+    list of str
+        The PNG paths: sphere trace, speed V, ω and α, moving frame.
+
+    """
+    os.makedirs(output_dir, exist_ok=True)
+    paths = [os.path.join(output_dir, name) for name in PLOT_FILES]
+    label = series.label
+    plot.sphere_trace(series.quaternions, paths[0], title=f'Unit-sphere trace: {label}')
+    plot.speed_profile(series.speed, paths[1], title=f'Speed V per sample: {label}')
+    plot.angular_rates(series.t, series.angular_velocity, series.angular_acceleration,
+                       paths[2], title=f'Angular velocity and acceleration: {label}',
+                       alpha_note=series.alpha_note)
+    plot.moving_frame(series.t, series.quaternions, paths[3], title=f'Moving frame: {label}')
+    return paths
+
+
+def plot_main(argv=None):
+    """
+    Run ``orient-traj plot BAG_OR_FILE [-o DIR]``; return the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``plot`` (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0, 2 for bad input (one line on stderr), 1 if the figures cannot be written.
+
+    """
+    parser = _Parser(prog='orient-traj plot', description="The paper's figures (unit-sphere "
+                     'trace, speed V, ω and α, moving frame) from a recorded bag or from a '
+                     '`plan --format csv|json` file.')
+    parser.add_argument('source', metavar='BAG_OR_FILE',
+                        help='bag directory, .mcap file, or plan csv/json file')
+    parser.add_argument('-o', '--output', metavar='DIR', default='plots',
+                        help='where the PNG files go (default: plots)')
+    args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
+    try:
+        series = load_series(args.source)
+    except OrientationError as err:
+        print(f'orient-traj plot: error: {err}', file=sys.stderr)
+        return USAGE_ERROR
+    try:
+        paths = plot_series(series, args.output)
+    except OSError as err:
+        print(f'orient-traj plot: error: cannot write the figures to {args.output}: '
+              f'{err.strerror or err}', file=sys.stderr)
+        return 1
+    print('\n'.join(paths))
+    return 0
+
+
+def metrics_row(method, trajectory):
+    """Return one row of the metrics table: ``method`` and the five metrics of ``trajectory``."""
+    return {'method': method,
+            **{name: float(trajectory.metrics[name]) for name in METRIC_COLUMNS[1:]}}
+
+
+def _number(value):
+    return 'inf' if math.isinf(value) else f'{value:.6g}'
+
+
+def markdown_table(rows):
+    """Format metrics rows as a Markdown table with the columns of ``METRIC_COLUMNS``."""
+    lines = ['| ' + ' | '.join(METRIC_COLUMNS) + ' |',
+             '|' + '|'.join([' --- '] + [' ---: '] * (len(METRIC_COLUMNS) - 1)) + '|']
+    for row in rows:
+        cells = [row['method']] + [_number(row[name]) for name in METRIC_COLUMNS[1:]]
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+def _csv_table(rows):
+    lines = [','.join(METRIC_COLUMNS)]
+    lines += [','.join([row['method']] + [repr(row[name]) for name in METRIC_COLUMNS[1:]])
+              for row in rows]
+    return '\n'.join(lines) + '\n'
+
+
+def _case_text(start, goal, trajectory, plan_kwargs):
+    via = plan_kwargs.get('waypoints') or ()
+    parts = [f'start {start}'] + [f'via {w}' for w in via] + [f'goal {goal}']
+    return (' → '.join(str(p) for p in parts) + f'; {len(trajectory)} samples over '
+            f'{trajectory.duration:g} s, profile {trajectory.profile}')
+
+
+def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
+    """
+    Plan every method of ``METHODS`` on one case; write figures and the metrics table.
+
+    Parameters
+    ----------
+    start, goal : str or array_like, shape (4,)
+        As for :func:`orient_traj.plan`.
+    output_dir : str
+        Created if needed; receives ``compare.png`` (sphere traces and V side by side),
+        ``angular_rates.png`` (|ω| and |α| over time), ``metrics.md`` and ``metrics.csv``.
+    progress : callable, optional, keyword-only
+        Called with a short line (``'planned lerp (3/5)'``) as the work goes on.
+    **plan_kwargs
+        Keyword arguments of :func:`orient_traj.plan` other than ``method``; without
+        ``samples``, ``duration`` and ``rate``: 100 samples.
+
+    Returns
+    -------
+    dict
+        ``trajectories`` (method → Trajectory), ``rows`` (list of metric dicts, one per
+        method, keys ``METRIC_COLUMNS``), ``table`` (the Markdown table) and ``files``
+        (file name → path: ``compare.png``, ``angular_rates.png``, ``metrics.md``,
+        ``metrics.csv``).
+
+    Raises
+    ------
+    OrientationError
+        Bad start, goal or options (from :func:`orient_traj.plan`).
+
+    """
+    say = progress or (lambda line: None)
+    if all(plan_kwargs.get(k) is None for k in ('samples', 'duration', 'rate')):
+        plan_kwargs['samples'] = 100
+    trajectories = {}
+    for n, method in enumerate(METHODS, start=1):
+        trajectories[method] = plan(start, goal, method=method, **plan_kwargs)
+        # Said after the work, so that bad input fails before any progress line.
+        say(f'planned {method} ({n}/{len(METHODS)})')
+    rows = [metrics_row(method, traj) for method, traj in trajectories.items()]
+    table = markdown_table(rows)
+    case = _case_text(start, goal, trajectories[METHODS[0]], plan_kwargs)
+
+    os.makedirs(output_dir, exist_ok=True)
+    files = {name: os.path.join(output_dir, name) for name in
+             ('compare.png', 'angular_rates.png', 'metrics.md', 'metrics.csv')}
+    names = list(trajectories)
+    trajs = list(trajectories.values())
+    say('drawing compare.png')
+    plot.compare_traces(names, [tr.quaternions for tr in trajs], [tr.speed for tr in trajs],
+                        files['compare.png'], title=f'Methods compared\n{case}')
+    say('drawing angular_rates.png')
+    plot.compare_rates(names, [tr.t for tr in trajs], [tr.angular_velocity for tr in trajs],
+                       files['angular_rates.png'],
+                       angular_accelerations=[tr.angular_acceleration for tr in trajs],
+                       title=f'|ω| and |α| (parent frame, analytic)\n{case}')
+    units = '\n'.join(f'- `{name}`: {unit}' for name, unit in METRIC_UNITS.items())
+    with open(files['metrics.md'], 'w', encoding='utf-8') as stream:
+        stream.write(f'# orient-traj compare\n\n{case}\n\n{table}\n\nUnits:\n{units}\n')
+    with open(files['metrics.csv'], 'w', encoding='utf-8') as stream:
+        stream.write(_csv_table(rows))
+    return {'trajectories': trajectories, 'rows': rows, 'table': table, 'files': files}
+
+
+def compare_main(args):
+    """
+    Run ``orient-traj compare`` on parsed arguments; print the table and the file paths.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From ``orient_traj.cli`` (``start``, ``goal``, ``output`` and the plan options).
+
+    Returns
+    -------
+    int
+        0. Bad input raises :class:`~orient_traj.errors.OrientationError` (cli reports it).
+
+    """
+    from orient_traj.cli import plan_options
+
+    def progress(line):
+        print(f'orient-traj compare: {line}', file=sys.stderr, flush=True)
+
+    result = compare_case(args.start, args.goal, args.output, progress=progress,
+                          **plan_options(args))
+    print(result['table'])
+    print()
+    print('\n'.join(f'wrote {path}' for path in result['files'].values()))
+    return 0

@@ -83,9 +83,6 @@ def plan_options(args):
 def _convert(args):
     from orient_traj.text import format_orientation, parse_spec
     spec = parse_spec(args.orientation, name='orientation', orthonormalize=args.orthonormalize)
-    if spec.moved > 1e-12:
-        print(f'orient-traj: note: the matrix was projected onto SO(3), moved by '
-              f'{spec.moved:.3g} (Frobenius)', file=sys.stderr)
     kinds = [k for arg in args.to or ['all'] for k in arg.split(',') if k.strip()]
     kinds = [k.strip() for k in kinds]
     kinds = [k for name in kinds for k in (CONVERT_ALL if name == 'all' else [name])]

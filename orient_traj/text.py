@@ -2,12 +2,14 @@
 import math
 import re
 from typing import NamedTuple
+import warnings
 
 import numpy as np
 
 from orient_traj.errors import fail, OrientationError
 from orient_traj.rotations.kinds import (
     _matrices_to_quaternion, from_quaternion, Kind, parse_kind, to_quaternion)
+from orient_traj.rotations.matrix import ORTHONORMAL_LIMIT
 
 MAX_TEXT = 2000
 MAX_DEPTH = 32
@@ -160,6 +162,9 @@ def parse_spec(text, *, name='orientation', orthonormalize=False):
     if kind.base == 'matrix':
         q, trans, moved_all = _matrices_to_quaternion(values[None], name, True, orthonormalize)
         quaternion, position, moved = q[0], trans[0], float(moved_all[0])
+        if orthonormalize and moved > ORTHONORMAL_LIMIT:
+            warnings.warn(f'{name}: matrix projected onto SO(3), moved by {moved:.4g} '
+                          '(Frobenius)', UserWarning, stacklevel=2)
     else:
         quaternion = to_quaternion(kind, values, name=name)
     if kind.degrees:

@@ -181,6 +181,8 @@ def parse_keys(start, goal, waypoints=(), orthonormalize=False):
 
 def _euler_sequence(keys, euler_seq):
     if euler_seq:
+        if isinstance(euler_seq, str) and euler_seq.lower() == 'rpy':
+            return 'xyz'
         return check_sequence(parse_kind(f'euler_{euler_seq}', name='euler_seq').seq,
                               'euler_seq')
     for key in (keys[0], keys[-1]):

@@ -113,4 +113,9 @@ def euler_from_quaternion(seq, q, warn=True):
         third_angle = third_angle * sign
         angles[..., 1] -= np.pi / 2
     angles[..., third] = third_angle
-    return (angles + np.pi) % (2 * np.pi) - np.pi
+    # Only the outer angles wrap (into [−π, π], keeping +π as scipy does); the middle one
+    # is already in [0, π] or [−π/2, π/2].
+    outer = angles[..., [0, 2]]
+    angles[..., [0, 2]] = np.where(outer > np.pi, outer - 2 * np.pi,
+                                   np.where(outer < -np.pi, outer + 2 * np.pi, outer))
+    return angles

@@ -301,7 +301,7 @@ def compare_traces(names, quaternions, speeds, path, *, title='Methods compared'
     for j, name in enumerate(names):
         ax = fig.add_subplot(2, columns, j + 1, projection='3d')
         _wire_sphere(ax, alpha=0.25)
-        _draw_traces(ax, tips[j], legend=j == 0)
+        _draw_traces(ax, tips[j], legend=False)
         ax.set_title(name)
         ax = fig.add_subplot(2, columns, columns + j + 1)
         v = speeds[j]
@@ -312,6 +312,9 @@ def compare_traces(names, quaternions, speeds, path, *, title='Methods compared'
         inner = v[1:-1] if len(v) > 2 else v
         spread = inner.max() / inner.min() if inner.min() > 0 else float('inf')
         ax.set_title(f'{name}: V max/min = {spread:.3g}', fontsize='medium')
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc='outside lower center', ncols=3, fontsize='small',
+               title='○ start  □ goal', title_fontsize='small')
     fig.suptitle(_wrap(f'{title}\nabove: rotated axis tips on the unit sphere (unitless); '
                        'below: speed V per sample, same scale', 3.4 * columns))
     return _save(fig, path)

@@ -136,7 +136,8 @@ def replay_main(argv=None):
             result = bag_replay.replay(
                 args.bag, rate=args.rate, loop=args.loop, topics=args.topics, remap=remap,
                 clock=args.clock, start_offset=args.start_offset, delay=args.delay,
-                wait=args.wait)
+                wait=args.wait, warn=lambda text: sys.stderr.write(
+                    f'{parser.prog}: warning: {text}\n'))
         finally:
             signal.signal(signal.SIGTERM, previous)
     except OrientationError as err:

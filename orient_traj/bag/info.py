@@ -18,6 +18,7 @@ from mcap.writer import CompressionType, Writer
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import bag_metadata, CHUNK_SIZE, dump_yaml, write_metadata_yaml
+import yaml
 
 
 def _size(nbytes):
@@ -41,6 +42,16 @@ def _counts_disagree(reader):
     return declared != found
 
 
+def _recorded_distro(reader):
+    # A lone .mcap from rosbag2 (or from us) carries the bag metadata in a record.
+    text = reader.metadata.get('rosbag2', {}).get('serialized_metadata', '')
+    try:
+        recorded = yaml.safe_load(text) if text else None
+    except yaml.YAMLError:
+        recorded = None
+    return recorded.get('ros_distro', '') if isinstance(recorded, dict) else ''
+
+
 def info(path):
     """
     Return the ``ros2 bag info``-like summary of a bag.
@@ -58,7 +69,7 @@ def info(path):
     """
     reader = BagReader(path)
     details = reader.file_details
-    distro = (reader.metadata_yaml or {}).get('ros_distro') or ''
+    distro = (reader.metadata_yaml or {}).get('ros_distro') or _recorded_distro(reader)
     start, end = reader.start_ns, reader.end_ns
     lines = [
         'Files:             ' + '\n                   '.join(

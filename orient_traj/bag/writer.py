@@ -8,8 +8,9 @@ Two levels:
     ``metadata.yaml`` (version 9).  ``add_topic(name, type_name, qos)`` declares a topic
     (``qos`` an ``rclpy.qos.QoSProfile``), ``write(topic, data, stamp_ns)`` queues one
     serialized message, ``add_metadata(name, {str: str})`` queues an MCAP metadata
-    record, ``flush()`` queues the end of the current chunk, ``close()`` (alias ``finish()``; safe to call twice; also on leaving a
-    ``with`` block) writes the summary and ``metadata.yaml``.
+    record, ``flush()`` queues the end of the current chunk, ``close()`` (alias
+    ``finish()``; safe to call twice; also on leaving a ``with`` block) writes the
+    summary and ``metadata.yaml``.
 
 ``Recorder(record_dir, run_name, topics, parameters, package_version)``
     What the node uses: a ``BagWriter`` on ``record_dir/run_name/`` (made unique with a

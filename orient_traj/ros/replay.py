@@ -20,6 +20,7 @@ import importlib
 import math
 import threading
 import time
+import warnings
 
 import numpy as np
 from orient_traj.bag.errors import BagError
@@ -240,7 +241,7 @@ def _schedule(reader, names, start_offset, clock):
 
 
 def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
-           start_offset=0.0, delay=0.0, wait=5.0, stop=None, on_start=None):
+           start_offset=0.0, delay=0.0, wait=5.0, stop=None, on_start=None, warn=None):
     """
     Replay a bag; return a :class:`ReplayResult`.
 
@@ -268,6 +269,9 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
         Set it to end the replay early.
     on_start : callable, optional
         Called with no argument just before the first message.
+    warn : callable, optional
+        Called with a one-line message for each recorded topic skipped because its type is
+        not installed here (only when ``topics`` is not given; default: ``warnings.warn``).
 
     Returns
     -------
@@ -286,7 +290,17 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
     if unknown:
         raise BagError(f'topics: {unknown[0]} is not in the bag; it has '
                        f'{", ".join(reader.topics) or "no topic"}')
-    classes = {name: message_class(reader.topics[name].type) for name in chosen}
+    classes = {}
+    for name in chosen:
+        try:
+            classes[name] = message_class(reader.topics[name].type)
+        except BagError as err:
+            if topics is not None:
+                raise
+            (warn or warnings.warn)(f'skipping {name}: {err}')
+    chosen = [name for name in chosen if name in classes]
+    if not chosen:
+        raise BagError(f'{reader.path}: nothing to replay: no topic of an installed type')
     index = {name: position for position, name in enumerate(chosen)}
     first, schedule = _schedule(reader, index, start_offset, clock)
     span = schedule[-1][0] - first

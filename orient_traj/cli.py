@@ -4,6 +4,12 @@ import sys
 import warnings
 
 USAGE_ERROR = 2
+# Sub-commands that parse their own arguments (main passes them on untouched).
+DELEGATED = {'node': 'run the ROS 2 node (also orient_traj_node)',
+             'info': 'describe a recorded bag (like ros2 bag info)',
+             'replay': 'republish a recorded bag (like ros2 bag play)',
+             'plot': "the paper's figures from a bag or a plan file",
+             'demo': "the main job on the paper's defaults"}
 CONVERT_ALL = ('quaternion', 'quaternion_wxyz', 'matrix', 'rpy', 'rpy_deg', 'euler_ZXZ',
                'euler_ZXZ_deg', 'axis_angle', 'axis_angle_deg', 'rotation_vector')
 
@@ -43,12 +49,8 @@ def _build_parser():
     _add_plan_arguments(compare, methods=False)
     compare.add_argument('-o', '--output', metavar='DIR', default='compare')
 
-    for name, text in (('node', 'run the ROS 2 node'), ('info', 'describe a recorded bag'),
-                       ('replay', 'republish a recorded bag'),
-                       ('plot', "the paper's figures from a bag or a plan file"),
-                       ('demo', "the main job on the paper's defaults")):
-        p = sub.add_parser(name, help=text, add_help=False)
-        p.add_argument('rest', nargs=argparse.REMAINDER)
+    for name, text in DELEGATED.items():
+        sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
@@ -104,33 +106,38 @@ def _plan(args):
     return 0
 
 
-def _delegate(args):
-    rest = list(args.rest)
-    if args.command == 'node':
+def _compare(args):
+    from orient_traj import report
+    return report.compare_main(args)
+
+
+def _delegate(command, rest):
+    if command == 'node':
         from orient_traj.ros.node import main
         return main(['orient_traj_node'] + rest)
-    if args.command in ('info', 'replay'):
+    if command in ('info', 'replay'):
         from orient_traj.bag import commands
-        return getattr(commands, f'{args.command}_main')(rest)
+        return getattr(commands, f'{command}_main')(rest)
+    if command == 'demo':
+        from orient_traj import demo
+        return demo.main(rest)
     from orient_traj import report
-    return getattr(report, f'{args.command}_main')(rest)
+    return report.plot_main(rest)
 
 
 def main(argv=None):
     """Run ``orient-traj``; returns the exit status (2 for bad input)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = _build_parser().parse_args(argv)
     warnings.showwarning = _show_warning
+    if argv and argv[0] in DELEGATED:
+        try:
+            return _delegate(argv[0], argv[1:])
+        except KeyboardInterrupt:
+            return 130
+    args = _build_parser().parse_args(argv)
     from orient_traj.errors import OrientationError
     try:
-        if args.command == 'convert':
-            return _convert(args)
-        if args.command == 'plan':
-            return _plan(args)
-        if args.command == 'compare':
-            from orient_traj import report
-            return report.compare_main(args)
-        return _delegate(args)
+        return {'convert': _convert, 'plan': _plan, 'compare': _compare}[args.command](args)
     except OrientationError as err:
         print(f'orient-traj {args.command}: error: {err}', file=sys.stderr)
         return USAGE_ERROR

@@ -290,11 +290,6 @@ class BagReader:
         return max(ends) if ends else None
 
     @property
-    def headers(self):
-        """Return the MCAP header record (profile, library) of every file."""
-        return [item.header for item in self._files]
-
-    @property
     def file_details(self):
         """
         Describe every file read, one dict each.

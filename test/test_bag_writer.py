@@ -432,3 +432,24 @@ def test_sigint_and_sigterm_finish_the_file(tmp_path, signum):
     assert meta['message_count'] == total
     assert [entry['message_count'] for entry in meta['topics_with_message_count']] == [
         total // 3] * 3
+
+
+def test_a_slow_disk_never_slows_the_caller(tmp_path):
+    writer = BagWriter(str(tmp_path / 'slow'))
+    writer.add_topic('/orient_traj/pose', 'geometry_msgs/msg/PoseStamped', STREAM_QOS)
+    add_message = writer._writer.add_message
+
+    def slow_add_message(*args):
+        time.sleep(0.005)  # a disk that takes 5 ms per message
+        add_message(*args)
+
+    writer._writer.add_message = slow_add_message
+    data = serialize_message(PoseStamped())
+    began = time.monotonic()
+    for i in range(300):
+        writer.write('/orient_traj/pose', data, T0 + i * 1_000_000)
+    caller = time.monotonic() - began
+    writer.close()
+    total = time.monotonic() - began
+    assert total >= 300 * 0.005 and caller < 0.3 * total
+    assert BagReader(writer.path).message_count == 300

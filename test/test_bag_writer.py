@@ -453,3 +453,15 @@ def test_a_slow_disk_never_slows_the_caller(tmp_path):
     total = time.monotonic() - began
     assert total >= 300 * 0.005 and caller < 0.3 * total
     assert BagReader(writer.path).message_count == 300
+
+
+def test_a_negative_stamp_drops_that_message_only(tmp_path):
+    errors = []
+    writer = BagWriter(str(tmp_path / 'stamps'), on_error=errors.append)
+    writer.add_topic('/orient_traj/pose', 'geometry_msgs/msg/PoseStamped', STREAM_QOS)
+    data = serialize_message(PoseStamped())
+    for stamp in (T0, -5, T0 + 1, -6):
+        writer.write('/orient_traj/pose', data, stamp)
+    writer.close()
+    assert len(errors) == 1 and 'stamped -5 ns' in errors[0] and writer.error is None
+    assert [m.log_time for m in BagReader(writer.path).messages()] == [T0, T0 + 1]

@@ -305,6 +305,7 @@ class BagWriter:
         self._start = None
         self._end = None
         self._closed = False
+        self._bad_stamp_reported = False
         self._close_lock = threading.Lock()
         self._queue = queue.SimpleQueue()
         self._put = self._queue.put
@@ -368,6 +369,13 @@ class BagWriter:
             entry = self._topics[topic]
         except KeyError:
             raise BagError(f'topic: {topic} was not declared with add_topic') from None
+        if not 0 <= stamp_ns < 2 ** 64:
+            # MCAP times are unsigned: drop this message, keep recording, say so once.
+            if not self._bad_stamp_reported:
+                self._bad_stamp_reported = True
+                self._report(f'recording {self.path}: dropped a message on {topic} stamped '
+                             f'{stamp_ns} ns: stamps must be in [0, 2^64) ns')
+            return
         self._put((self._write_message, entry, data, stamp_ns))
 
     def add_metadata(self, name, data):
@@ -427,16 +435,18 @@ class BagWriter:
 
     # --- the background thread's side ------------------------------------------------------
 
-    def _fail(self, err):
-        if self.error is not None:
-            return
-        self.error = err
-        message = (f'recording {self.path}: {_describe(err)}; streaming goes on without '
-                   'recording')
+    def _report(self, message):
         try:
             self._on_error(message)
         except Exception:  # noqa: B902 - a broken logger must not stop the writer thread
             _LOG.error(message)
+
+    def _fail(self, err):
+        if self.error is not None:
+            return
+        self.error = err
+        self._report(f'recording {self.path}: {_describe(err)}; streaming goes on without '
+                     'recording')
 
     def _register(self, topic):
         schema_id = self._schema_ids.get(topic.type)

@@ -143,7 +143,7 @@ def replay_main(argv=None):
     except OrientationError as err:
         return _fail(parser.prog, err)
     except KeyboardInterrupt:
-        return _fail(parser.prog, 'interrupted before the first message', 130)
+        return _fail(parser.prog, 'interrupted', 130)
     except OSError as err:
         return _fail(parser.prog, f'{err.filename or args.bag}: {err.strerror or err}', 1)
     except Exception as err:  # noqa: B902 - the CLI contract: one line, never a traceback

@@ -304,7 +304,9 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
     index = {name: position for position, name in enumerate(chosen)}
     first, schedule = _schedule(reader, index, start_offset, clock)
     span = schedule[-1][0] - first
+    # A loop starts again one typical message period after the last message.
     gaps = np.diff([item[0] for item in schedule if item[1] is not None])
+    gaps = gaps[gaps > 0]
     period = int(np.median(gaps)) if len(gaps) else 0
 
     context = rclpy.Context()

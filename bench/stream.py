@@ -1,0 +1,189 @@
+"""Benchmark the node: 1 kHz streaming to another process, and ~/plan latency."""
+# Starts orient_traj_node as a subprocess, subscribes to ~/pose, ~/orientation and ~/twist
+# from this process, runs 10 s at 1 kHz, and prints samples lost, span error, arrival
+# interval p50/p99, the node's CPU, and the round trip of a 1,000-sample ~/plan (with the
+# node-side share of it, timed in this process).
+#     .venv/bin/python bench/stream.py [--rate 1000] [--duration 10]
+import argparse
+import os
+import random
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+import rclpy  # noqa: E402  (after the ROS environment above)
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+
+NODE = os.path.join(os.path.dirname(sys.executable), 'orient_traj_node')
+TOPICS = ('pose', 'orientation', 'twist')
+
+
+def cpu_seconds(pid):
+    """Return user + system CPU seconds of process `pid` so far."""
+    with open(f'/proc/{pid}/stat') as stat:
+        fields = stat.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def wait_for(condition, executor, timeout, what):
+    """Spin `executor` until `condition()` holds; fail after `timeout` seconds."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            sys.exit(f'bench: timed out waiting for {what}')
+        executor.spin_once(timeout_sec=0.05)
+
+
+def call(client, request, executor, timeout=10.0):
+    """Call a service and spin until the answer arrives."""
+    future = client.call_async(request)
+    wait_for(future.done, executor, timeout, client.srv_name)
+    return future.result()
+
+
+def stream_bench(node, executor, process, rate, duration):
+    """Stream one run and return the figures."""
+    from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
+    from std_srvs.srv import Trigger
+    arrivals = {topic: [] for topic in TOPICS}
+    stamps = {topic: [] for topic in TOPICS}
+
+    def receiver(topic):
+        def callback(data):
+            arrivals[topic].append(time.monotonic_ns())
+            sec, nanosec = struct.unpack_from('<iI', data, 4)
+            stamps[topic].append(sec * 10**9 + nanosec)
+        return callback
+
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    subscriptions = [
+        node.create_subscription(msg_type, f'/orient_traj/{topic}', receiver(topic), qos,
+                                 raw=True)
+        for topic, msg_type in zip(TOPICS, (PoseStamped, QuaternionStamped, TwistStamped))]
+    start = node.create_client(Trigger, '/orient_traj/start')
+    wait_for(lambda: start.service_is_ready() and all(
+        s.get_publisher_count() for s in subscriptions), executor, 20.0, 'the node')
+    expected = round(duration * rate) + 1
+    cpu0, wall0 = cpu_seconds(process.pid), time.monotonic()
+    answer = call(start, Trigger.Request(), executor)
+    if not answer.success:
+        sys.exit(f'bench: ~/start refused: {answer.message}')
+    wait_for(lambda: all(len(s) >= expected for s in stamps.values()) or
+             time.monotonic() > wall0 + duration * 1.5 + 3.0, executor, duration * 2 + 10,
+             'the samples')
+    cpu = (cpu_seconds(process.pid) - cpu0) / (time.monotonic() - wall0)
+    pose = np.array(arrivals['pose'], dtype=np.int64)
+    intervals = np.diff(pose) / 1e6
+    span = (pose[-1] - pose[0]) / 1e9
+    planned = (expected - 1) / rate
+    return {
+        'expected': expected,
+        'lost': {t: expected - len(set(stamps[t])) for t in TOPICS},
+        'stamp_steps_ns': sorted({int(d) for d in np.diff(stamps['pose'])})[:4],
+        'span_error_pct': 100 * abs(span - planned) / planned,
+        'p50_ms': float(np.percentile(intervals, 50)),
+        'p99_ms': float(np.percentile(intervals, 99)),
+        'max_ms': float(intervals.max()),
+        'cpu_pct': 100 * cpu,
+    }
+
+
+def plan_bench(node, executor, samples, repeats):
+    """Time ~/plan for a `samples`-sample plan: round trip from here."""
+    from nav_msgs.srv import GetPlan
+    from rcl_interfaces.srv import SetParameters
+    setter = node.create_client(SetParameters, '/orient_traj/set_parameters')
+    plan = node.create_client(GetPlan, '/orient_traj/plan')
+    wait_for(lambda: setter.service_is_ready() and plan.service_is_ready(), executor, 10.0,
+             'the services')
+    request = SetParameters.Request(parameters=[
+        Parameter('rate', value=1000.0).to_parameter_msg(),
+        Parameter('duration', value=(samples - 1) / 1000.0).to_parameter_msg()])
+    results = call(setter, request, executor).results
+    if not all(r.successful for r in results):
+        sys.exit(f'bench: parameters refused: {[r.reason for r in results]}')
+    times = []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        answer = call(plan, GetPlan.Request(), executor)
+        times.append(time.perf_counter() - began)
+        if len(answer.plan.poses) != samples:
+            sys.exit(f'bench: ~/plan gave {len(answer.plan.poses)} poses, not {samples}')
+    return np.array(times) * 1e3
+
+
+def node_side_plan(samples, repeats):
+    """Time the node's ~/plan callback in this process (no transport, no client decode)."""
+    from nav_msgs.srv import GetPlan
+    from rclpy.serialization import serialize_message
+
+    from orient_traj.ros.node import OrientTrajNode
+    node = OrientTrajNode(parameter_overrides=[
+        Parameter('rate', value=1000.0), Parameter('duration', value=(samples - 1) / 1000.0)])
+    callback, convert = [], []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        answer = node.plan_callback(GetPlan.Request(), GetPlan.Response())
+        middle = time.perf_counter()
+        serialize_message(answer)  # what rclpy does to send the answer
+        callback.append(middle - began)
+        convert.append(time.perf_counter() - middle)
+    node.destroy_node()
+    return np.array(callback) * 1e3, np.array(convert) * 1e3
+
+
+def main():
+    """Run the benchmark and print its figures."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--rate', type=float, default=1000.0)
+    parser.add_argument('--duration', type=float, default=10.0)
+    parser.add_argument('--plan-samples', type=int, default=1000)
+    parser.add_argument('--repeats', type=int, default=100)
+    options = parser.parse_args()
+
+    process = subprocess.Popen(
+        [NODE, '--ros-args', '-p', f'rate:={options.rate}', '-p',
+         f'duration:={options.duration}', '--log-level', 'warn'])
+    rclpy.init()
+    node = rclpy.create_node('orient_traj_bench')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        figures = stream_bench(node, executor, process, options.rate, options.duration)
+        plan_ms = plan_bench(node, executor, options.plan_samples, options.repeats)
+        callback_ms, convert_ms = node_side_plan(options.plan_samples, options.repeats)
+    finally:
+        process.send_signal(signal.SIGINT)
+        status = process.wait(timeout=10)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+    print(f'streaming {options.rate:g} Hz for {options.duration:g} s on 3 topics '
+          f'({figures["expected"]} samples each), subscriber in another process')
+    print(f'  samples lost          {figures["lost"]}   (target 0)')
+    print(f'  stamp steps (ns)      {figures["stamp_steps_ns"]}')
+    print(f'  span error            {figures["span_error_pct"]:.3f} %   (target < 2 %)')
+    print(f'  arrival interval      p50 {figures["p50_ms"]:.3f} ms, p99 {figures["p99_ms"]:.3f} '
+          f'ms, max {figures["max_ms"]:.3f} ms   (target p99 < 2 ms)')
+    print(f'  node CPU              {figures["cpu_pct"]:.1f} % of one core')
+    print(f'GetPlan({options.plan_samples}) x {options.repeats}')
+    print(f'  round trip            p50 {np.median(plan_ms):.2f} ms, '
+          f'p99 {np.percentile(plan_ms, 99):.2f} ms')
+    print(f'  node callback         p50 {np.median(callback_ms):.2f} ms, '
+          f'+ answer serialization p50 {np.median(convert_ms):.2f} ms   (target < 10 ms)')
+    print(f'node exit status after SIGINT: {status}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

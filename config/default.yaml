@@ -1,0 +1,24 @@
+# orient_traj node parameters: the paper's Table 1 scenario (identity -> WUW goal).
+#   orient_traj_node --ros-args --params-file config/default.yaml
+# Orientation text is the call form of INTERFACE section 1; it needs no quotes in YAML.
+orient_traj:
+  ros__parameters:
+    start: quaternion(0, 0, 0, 1)
+    goal: euler_WUW(0, 2.3562, -pi/2)
+    # Orientations passed through in order, as a block list, e.g.
+    #   waypoints:
+    #     - rpy_deg(0, 0, 90)
+    #     - axis_angle(1, 1, 0, pi/3)
+    waypoints: []             # none (the node types this untyped empty list as strings)
+    method: slerp             # lin_euler | lin_matrix | lerp | slerp | squad
+    profile: linear           # linear | cubic | quintic | trapezoidal
+    duration: 3.0             # s: round(duration * rate) + 1 samples
+    rate: 100.0               # Hz
+    frame_id: world
+    mode: once                # once | loop | pingpong
+    autostart: false          # true: start a run at launch, else call ~/start
+    euler_seq: ""             # lin_euler's sequence; empty: the one start/goal use, else xyz
+    orthonormalize: false     # project non-orthonormal matrices instead of refusing them
+    max_velocity: 0.0         # rad/s, trapezoidal limit; 0: unset
+    max_acceleration: 0.0     # rad/s^2; 0: unset
+    record_dir: ""            # record each run as a bag under this directory; empty: off

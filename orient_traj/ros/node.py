@@ -1,0 +1,430 @@
+"""The orient_traj ROS 2 node: parameters, fixed-rate streaming, the plan/start/stop services."""
+from fractions import Fraction
+import sys
+import threading
+
+from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+import numpy as np
+import orient_traj as ot
+from orient_traj.ros import messages, params
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+NODE_NAME = 'orient_traj'
+NS_PER_S = messages.NS_PER_S
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# (private topic, type, QoS), in the order a sample publishes them.
+TOPICS = (
+    ('pose', PoseStamped, STREAM_QOS),
+    ('orientation', QuaternionStamped, STREAM_QOS),
+    ('twist', TwistStamped, STREAM_QOS),
+    ('path', Path, LATCHED_QOS),
+    ('markers', MarkerArray, LATCHED_QOS),
+)
+STREAMED = ('pose', 'orientation', 'twist')
+# Time from ~/start to sample 0, so that the path, the markers and the streaming thread's
+# start-up do not make the first samples late.
+LEAD_NS = 20_000_000
+RCLError = rclpy_implementation.RCLError
+# How long the streaming thread waits on a simulated clock before looking again; every
+# /clock update wakes it sooner.
+SIM_POLL_S = 0.1
+
+
+class StartupError(Exception):
+    """The node cannot start: the message is the one line to log."""
+
+
+def type_name(msg_type):
+    """Return the ROS name of a message class, e.g. ``geometry_msgs/msg/PoseStamped``."""
+    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
+class Schedule:
+    """
+    The sample times of a run: sample j at start + j/rate, in integer nanoseconds.
+
+    Parameters
+    ----------
+    start_ns : int
+        The run start on the node's clock.
+    rate : float
+        Samples per second; taken as the nearest fraction with a denominator up to 10**6,
+        so that 29.97 Hz is 2997/100 exactly.
+
+    """
+
+    def __init__(self, start_ns, rate):
+        fraction = Fraction(rate).limit_denominator(10**6)
+        # period = whole + part/num nanoseconds, so j*period never needs more than 64 bits.
+        self.start_ns = int(start_ns)
+        self._num, self._den = fraction.numerator, fraction.denominator
+        self._whole, self._part = divmod(NS_PER_S * fraction.denominator, fraction.numerator)
+
+    def stamp(self, j):
+        """Return the stamp of sample `j` (int or int array), rounded to the nearest ns."""
+        return (self.start_ns + j * self._whole
+                + (2 * j * self._part + self._num) // (2 * self._num))
+
+    def due(self, now_ns):
+        """Return the index of the last sample whose stamp is at or before `now_ns`."""
+        j = (now_ns - self.start_ns) * self._num // (NS_PER_S * self._den)
+        while j >= 0 and self.stamp(j) > now_ns:
+            j -= 1
+        while self.stamp(j + 1) <= now_ns:
+            j += 1
+        return max(j, -1)
+
+
+class _Run:
+    """One run: the plan, its serialized messages and the state of its streaming thread."""
+
+    def __init__(self, number, values, traj, forward, backward):
+        self.number = number
+        self.values = values
+        self.traj = traj
+        self.forward = forward
+        self.backward = backward
+        self.count = len(traj.t)
+        self.total = self.count if values['mode'] == 'once' else None
+        self.schedule = None
+        self.thread = None
+        self.wake = threading.Event()
+        self.end = None
+        self.published = 0
+        self.late = 0
+
+
+class OrientTrajNode(Node):
+    """
+    Stream an orientation trajectory and serve plans (INTERFACE section 4).
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to `rclpy.node.Node` (e.g. ``parameter_overrides``, ``cli_args``).
+
+    Raises
+    ------
+    StartupError
+        An invalid parameter at launch, with the one-line reason.
+
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._declare_parameters()
+        try:
+            params.plan(self.values())
+        except ot.OrientationError as err:
+            raise StartupError(f'invalid parameters: {err}') from None
+        self.add_pre_set_parameters_callback(self._coerce_callback)
+        self.add_on_set_parameters_callback(self._check_callback)
+
+        self._publishers_by_topic = {
+            topic: self.create_publisher(msg_type, '~/' + topic, qos)
+            for topic, msg_type, qos in TOPICS}
+        self._control = threading.Lock()
+        self._run = None
+        self._runs = 0
+        self._plan_group = MutuallyExclusiveCallbackGroup()
+        control_group = MutuallyExclusiveCallbackGroup()
+        self.create_service(GetPlan, '~/plan', self.plan_callback,
+                            callback_group=self._plan_group)
+        self.create_service(Trigger, '~/start', self.start_callback,
+                            callback_group=control_group)
+        self.create_service(Trigger, '~/stop', self.stop_callback, callback_group=control_group)
+        # Wakes the streaming thread on every /clock update when use_sim_time is on.
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
+                          on_clock_change=True),
+            post_callback=self._clock_callback)
+        values = self.values()
+        self.get_logger().info(
+            f'ready: {values["method"]}/{values["profile"]} from {values["start"]} to '
+            f'{values["goal"]}, {values["duration"]:g} s at {values["rate"]:g} Hz, mode '
+            f'{values["mode"]}' + ('' if values['autostart'] else '; call ~/start to stream'))
+        if values['autostart']:
+            self.start_run()
+
+    # -- parameters -------------------------------------------------------------------
+
+    def _declare_parameters(self):
+        # Launch values are read here rather than by declare_parameter so that an integer
+        # (-p rate:=50) or an empty list, whose type ROS cannot infer, is accepted, and any
+        # other mismatch becomes one line instead of an exception.
+        overrides = self._parameter_overrides
+        for name in params.NAMES:
+            value = params.default(name)
+            if name in overrides:
+                given = params.coerce(overrides[name])
+                if given.type_ != value.type_:
+                    raise StartupError(
+                        'invalid parameters: ' + params.type_rule(name, given.value))
+                value = given
+                reason = params.range_rule(name, value.value)
+                if reason:
+                    raise StartupError('invalid parameters: ' + reason)
+            self.declare_parameter(name, value.type_, params.descriptor(name),
+                                   ignore_override=True)
+            result = self.set_parameters([value])[0]
+            if not result.successful:
+                raise StartupError(f'invalid parameters: {name}: {result.reason}')
+
+    def values(self):
+        """Return the current value of every orient_traj parameter, by name."""
+        return {name: self.get_parameter(name).value for name in params.NAMES}
+
+    def _coerce_callback(self, parameters):
+        return [params.coerce(parameter) for parameter in parameters]
+
+    def _check_callback(self, parameters):
+        values = self.values()
+        values.update((p.name, p.value) for p in parameters if p.name in values)
+        try:
+            params.plan(values)
+        except ot.OrientationError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    # -- runs -------------------------------------------------------------------------
+
+    def topics(self):
+        """Return (resolved topic name, type name, QoS profile) of every published topic."""
+        return [(self._publishers_by_topic[topic].topic_name, type_name(msg_type), qos)
+                for topic, msg_type, qos in TOPICS]
+
+    def _publish(self, topic, data, stamp_ns):
+        # Every message leaves through here, serialized, with its stamp: the one place a
+        # recorder of runs attaches to.
+        self._publishers_by_topic[topic].publish(data)
+
+    def start_run(self):
+        """
+        Plan a run with the current parameters and start streaming it.
+
+        A run in progress ends first (as ``restarted``).
+
+        Returns
+        -------
+        str
+            What was started, for the log and ~/start's answer.
+
+        Raises
+        ------
+        orient_traj.OrientationError
+            If the current parameters do not plan (they were checked when set).
+
+        """
+        with self._control:
+            values = self.values()
+            traj = params.plan(values)
+            frame_id = values['frame_id']
+            forward = messages.stream(traj, frame_id)
+            backward = (messages.stream(traj, frame_id, reverse=True)
+                        if values['mode'] == 'pingpong' else forward)
+            run = _Run(self._runs + 1, values, traj, forward, backward)
+            placeholder = messages.Restamped.sentinel
+            offsets = Schedule(0, values['rate']).stamp(np.arange(run.count, dtype=np.int64))
+            path = messages.Restamped(messages.path(
+                frame_id, placeholder(0), placeholder(np.arange(run.count)), traj.positions,
+                traj.quaternions), run.count)
+            markers = messages.Restamped(
+                messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
+            self._end_run('restarted')
+            self._runs = run.number
+            start_ns = self.get_clock().now().nanoseconds + LEAD_NS
+            run.schedule = Schedule(start_ns, values['rate'])
+            self._publish('path', path.stamped(start_ns + offsets), start_ns)
+            self._publish('markers', markers.stamped([start_ns]), start_ns)
+            run.thread = threading.Thread(target=self._stream, args=(run,),
+                                          name=f'orient_traj run {run.number}', daemon=True)
+            self._run = run
+            run.thread.start()
+        message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
+                   f'over {traj.t[-1]:g} s, mode {values["mode"]}')
+        self.get_logger().info(message)
+        return message
+
+    def stop_run(self):
+        """End the run in progress, if any; return what was done."""
+        with self._control:
+            run = self._end_run('stopped')
+        if run is None:
+            return 'no run in progress'
+        return f'run {run.number} stopped after {run.published} samples'
+
+    def _end_run(self, why):
+        run, self._run = self._run, None
+        if run is not None and run.thread.is_alive():
+            run.end = why
+            run.wake.set()
+            run.thread.join()
+            return run
+        return None
+
+    def _clock_callback(self, jump):
+        run = self._run
+        if run is not None:
+            run.wake.set()
+
+    def _stream(self, run):
+        try:
+            self._stream_samples(run)
+        except Exception:
+            if self.context.ok():
+                raise
+            # SIGINT shut the context down under the thread before destroy_node could stop it.
+            run.end = 'shut down'
+        schedule, j = run.schedule, run.published
+        span = (schedule.stamp(j - 1) - schedule.start_ns) / NS_PER_S if j else 0.0
+        # After shutdown the node's logger can no longer reach /rosout; say it on the console.
+        logger = (self.get_logger() if self.context.ok()
+                  else rclpy.logging.get_logger(self.get_name() + '.run'))
+        logger.info(f'run {run.number} {run.end}: {j} samples published, span {span:.6f} s, '
+                    f'{run.late} late ticks')
+
+    def _stream_samples(self, run):
+        clock = self.get_clock()
+        schedule, count, total = run.schedule, run.count, run.total
+        pingpong = run.values['mode'] == 'pingpong'
+        j = 0
+        while run.end is None:
+            run.wake.clear()
+            now = clock.now().nanoseconds
+            last = schedule.due(now)
+            if total is not None:
+                last = min(last, total - 1)
+            if last > j:
+                run.late += 1
+            while j <= last:
+                cycle, i = divmod(j, count)
+                rows = run.backward if pingpong and cycle % 2 else run.forward
+                stamp_ns = schedule.stamp(j)
+                for topic in STREAMED:
+                    self._publish(topic, rows[topic].stamped(i, stamp_ns), stamp_ns)
+                j += 1
+                run.published = j
+            if j == total:
+                run.end = 'completed'
+                return
+            if clock.ros_time_is_active:
+                timeout = SIM_POLL_S
+            else:
+                timeout = (schedule.stamp(j) - clock.now().nanoseconds) / NS_PER_S
+            if timeout > 0:
+                run.wake.wait(timeout)
+
+    def destroy_node(self):
+        """End the run in progress, then destroy the node."""
+        with self._control:
+            self._end_run('shut down')
+        self._jump_handle.unregister()
+        super().destroy_node()
+
+    # -- services ---------------------------------------------------------------------
+
+    def start_callback(self, request, response):
+        """Answer ~/start: (re)start a run with the current parameters."""
+        try:
+            response.message = self.start_run()
+            response.success = True
+        except ot.OrientationError as err:
+            response.message = str(err)
+            response.success = False
+            self.get_logger().error(f'~/start refused: {err}')
+        return response
+
+    def stop_callback(self, request, response):
+        """Answer ~/stop: end the run in progress."""
+        response.message = self.stop_run()
+        response.success = True
+        return response
+
+    def plan_callback(self, request, response):
+        """
+        Answer ~/plan: the sampled trajectory as a Path, without streaming it.
+
+        An all-zero quaternion in the request's start or goal stands for that parameter
+        (with the position it gives); otherwise the request's pose is used. Positions go
+        linearly in time from start to goal.
+
+        """
+        values = self.values()
+        frame_id = values['frame_id']
+        now_ns = self.get_clock().now().nanoseconds
+        ends = []
+        for pose in (request.start.pose, request.goal.pose):
+            q = pose.orientation
+            given = np.array([q.x, q.y, q.z, q.w])
+            position = pose.position
+            ends.append((given, np.array([position.x, position.y, position.z]))
+                        if given.any() else (None, None))
+        try:
+            traj = params.plan(values, start=ends[0][0], goal=ends[1][0])
+        except ot.OrientationError as err:
+            self.get_logger().error(f'~/plan refused: {err}')
+            response.plan = Path(header=Header(stamp=messages.stamp(now_ns), frame_id=frame_id))
+            return response
+        positions = traj.positions
+        if ends[0][0] is not None or ends[1][0] is not None:
+            first = positions[0] if ends[0][1] is None else ends[0][1]
+            last = positions[-1] if ends[1][1] is None else ends[1][1]
+            share = traj.t / traj.t[-1] if traj.t[-1] > 0 else np.zeros_like(traj.t)
+            positions = first + np.outer(share, last - first)
+        stamps = Schedule(now_ns, values['rate']).stamp(np.arange(len(traj.t), dtype=np.int64))
+        response.plan = messages.path(frame_id, now_ns, stamps, positions, traj.quaternions)
+        return response
+
+
+def main(args=None):
+    """
+    Run the node until SIGINT or shutdown; return the exit status (0, or 2 at bad input).
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command-line arguments (``--ros-args ...``); default `sys.argv`.
+
+    """
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:
+        # A malformed -p or an unreadable --params-file: rcl's message, without its trace.
+        print(f'orient_traj_node: {str(err).split(", at ")[0]}', file=sys.stderr)
+        return 2
+    node = None
+    status = 0
+    try:
+        node = OrientTrajNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (StartupError, ParameterException) as err:
+        rclpy.logging.get_logger(NODE_NAME).error(str(err))
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

@@ -119,9 +119,14 @@ def test_info_shows_counts_types_times_and_the_parameters(chunked):
     assert 'Storage id:        mcap' in text and 'ROS Distro:        jazzy' in text
     assert 'Duration:          0.149000000s' in text
     assert 'Messages:          301' in text
-    assert ('Topic: /orient_traj/pose        | Type: geometry_msgs/msg/PoseStamped | '
-            'Count: 150 | Serialization Format: cdr') in text
-    assert 'Count: 1 | Serialization Format: cdr' in text
+    lines = text.split('\n')
+    # The layout of rosbag2_py/src/rosbag2_py/format_bag_metadata.cpp (Jazzy).
+    assert lines[lines.index('Topic information: Topic: /orient_traj/pose | Type: '
+                             'geometry_msgs/msg/PoseStamped | Count: 150 | '
+                             'Serialization Format: cdr') + 2] == (
+        '                   Topic: /orient_traj/path | Type: nav_msgs/msg/Path | Count: 1 | '
+        'Serialization Format: cdr')
+    assert 'Service:           0' in lines
     assert 'Metadata orient_traj:' in text and 'goal            : rpy(0, 0, 1)' in text
     assert '(1765533600.000000000)' in text and 'Warning' not in text
 

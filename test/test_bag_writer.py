@@ -277,7 +277,8 @@ def test_bag_reads_back_in_rosbags_and_mcap_ros2(tmp_path):
     assert got == expected
 
     with open(os.path.join(path, 'run_0.mcap'), 'rb') as stream:
-        reader = make_reader(stream)
+        reader = make_reader(stream, validate_crcs=True)
+        assert sum(1 for _ in reader.iter_messages()) == len(samples)
         header = reader.get_header()
         assert header.profile == 'ros2' and header.library.startswith('orient_traj 0.1.0')
         summary = reader.get_summary()

@@ -20,6 +20,10 @@ from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import bag_metadata, CHUNK_SIZE, dump_yaml, write_metadata_yaml
 import yaml
 
+# rosbag2's format_bag_meta_data: continuation lines start under the first value.
+INDENT = '\n' + ' ' * 19
+SERVICE_EVENT_SUFFIX = '/_service_event'
+
 
 def _size(nbytes):
     for unit in ('B', 'KiB', 'MiB', 'GiB'):
@@ -29,10 +33,21 @@ def _size(nbytes):
     return f'{nbytes} B'
 
 
+def _seconds(ns):
+    return f'{ns // 10 ** 9}.{ns % 10 ** 9:09d}'
+
+
 def _stamp(ns):
-    moment = datetime.datetime.fromtimestamp(ns // 10 ** 9, datetime.timezone.utc)
-    return (f'{moment:%b %d %Y %H:%M:%S}.{ns % 10 ** 9:09d} UTC '
-            f'({ns // 10 ** 9}.{ns % 10 ** 9:09d})')
+    # rosbag2's format_time_point: local time, then the seconds since the epoch.
+    moment = datetime.datetime.fromtimestamp(ns // 10 ** 9)
+    day = f'{moment:%b} {moment.day:2d} {moment:%Y}'
+    return f'{day} {moment:%H:%M:%S}.{ns % 10 ** 9:09d} ({_seconds(ns)})'
+
+
+def _is_service_event(name, type_name):
+    # rosbag2_cpp::is_service_event_topic: service introspection topics are listed apart.
+    return (len(name) > len(SERVICE_EVENT_SUFFIX) and name.endswith(SERVICE_EVENT_SUFFIX)
+            and '/srv/' in type_name and type_name.endswith('_Event'))
 
 
 def _counts_disagree(reader):
@@ -70,29 +85,40 @@ def info(path):
     reader = BagReader(path)
     details = reader.file_details
     distro = (reader.metadata_yaml or {}).get('ros_distro') or _recorded_distro(reader)
+    if os.path.isdir(reader.path):
+        # rosbag2 counts the whole directory (rcutils_calculate_directory_size).
+        size = sum(entry.stat().st_size for entry in os.scandir(reader.path)
+                   if entry.is_file())
+    else:
+        size = details[0]['size']
     start, end = reader.start_ns, reader.end_ns
     lines = [
-        'Files:             ' + '\n                   '.join(
+        'Files:             ' + INDENT.join(
             os.path.relpath(item['path'], reader.path) if item['path'] != reader.path
             else os.path.basename(item['path']) for item in details),
-        f'Bag size:          {_size(sum(item["size"] for item in details))}',
+        f'Bag size:          {_size(size)}',
         'Storage id:        mcap',
-        f'ROS Distro:        {distro or "(not recorded)"}',
+        f'ROS Distro:        {distro or "unknown"}',
     ]
     if start is None:
         lines += ['Duration:          0.000000000s', 'Start:             (no messages)',
                   'End:               (no messages)']
     else:
-        duration = end - start
-        lines += [f'Duration:          {duration // 10 ** 9}.{duration % 10 ** 9:09d}s',
+        lines += [f'Duration:          {_seconds(end - start)}s',
                   f'Start:             {_stamp(start)}', f'End:               {_stamp(end)}']
-    lines.append(f'Messages:          {reader.message_count}')
-    width = max((len(name) for name in reader.topics), default=0)
-    topic_lines = [
-        f'Topic: {name:<{width}} | Type: {topic.type} | Count: {topic.message_count} | '
-        f'Serialization Format: {topic.serialization_format}'
-        for name, topic in reader.topics.items()]
-    lines.append('Topic information: ' + '\n                   '.join(topic_lines or ['(none)']))
+    topics = [topic for name, topic in reader.topics.items()
+              if not _is_service_event(name, topic.type)]
+    services = [topic for name, topic in reader.topics.items()
+                if _is_service_event(name, topic.type)]
+    lines.append(f'Messages:          {sum(topic.message_count for topic in topics)}')
+    lines.append('Topic information: ' + INDENT.join(
+        f'Topic: {topic.name} | Type: {topic.type} | Count: {topic.message_count} | '
+        f'Serialization Format: {topic.serialization_format}' for topic in topics))
+    lines.append(f'Service:           {len(services)}')
+    lines.append('Service information: ' + (INDENT + '  ').join(
+        f'Service: {topic.name[:-len(SERVICE_EVENT_SUFFIX)]} | '
+        f'Type: {topic.type[:-len("_Event")]} | Event Count: {topic.message_count} | '
+        f'Serialization Format: {topic.serialization_format}' for topic in services))
     for name, record in reader.metadata.items():
         if name == 'rosbag2':
             continue  # the bag metadata once more; shown above

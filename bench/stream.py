@@ -111,10 +111,12 @@ def plan_bench(node, executor, samples, repeats):
     results = call(setter, request, executor).results
     if not all(r.successful for r in results):
         sys.exit(f'bench: parameters refused: {[r.reason for r in results]}')
+    ask = GetPlan.Request()
+    ask.start.pose.orientation.w = ask.goal.pose.orientation.w = 0.0  # all zero: parameters
     times = []
     for _ in range(repeats):
         began = time.perf_counter()
-        answer = call(plan, GetPlan.Request(), executor)
+        answer = call(plan, ask, executor)
         times.append(time.perf_counter() - began)
         if len(answer.plan.poses) != samples:
             sys.exit(f'bench: ~/plan gave {len(answer.plan.poses)} poses, not {samples}')
@@ -129,10 +131,12 @@ def node_side_plan(samples, repeats):
     from orient_traj.ros.node import OrientTrajNode
     node = OrientTrajNode(parameter_overrides=[
         Parameter('rate', value=1000.0), Parameter('duration', value=(samples - 1) / 1000.0)])
+    ask = GetPlan.Request()
+    ask.start.pose.orientation.w = ask.goal.pose.orientation.w = 0.0
     callback, convert = [], []
     for _ in range(repeats):
         began = time.perf_counter()
-        answer = node.plan_callback(GetPlan.Request(), GetPlan.Response())
+        answer = node.plan_callback(ask, GetPlan.Response())
         middle = time.perf_counter()
         serialize_message(answer)  # what rclpy does to send the answer
         callback.append(middle - began)

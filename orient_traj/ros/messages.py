@@ -94,7 +94,7 @@ class Serialized:
         self.msg_type = msg_type
         self._head = data[:self._at]
         self._stamp = struct.Struct(order + 'iI')
-        self._tails = [row.tobytes() for row in rows[:, self._at + 8:]]
+        self._tails = np.ascontiguousarray(rows[:, self._at + 8:])
 
     def __len__(self):
         """Return the number of messages."""
@@ -102,7 +102,7 @@ class Serialized:
 
     def stamped(self, i, ns):
         """Return message `i` serialized with ``header.stamp`` = `ns` nanoseconds."""
-        return self._head + self._stamp.pack(*divmod(ns, NS_PER_S)) + self._tails[i]
+        return self._head + self._stamp.pack(*divmod(ns, NS_PER_S)) + self._tails[i].tobytes()
 
 
 def stream(traj, frame_id, *, reverse=False):

@@ -2,6 +2,7 @@
 import math
 
 import orient_traj as ot
+from orient_traj.errors import fail
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
@@ -23,7 +24,7 @@ def _range(high):
 
 
 def _words(words):
-    return 'one of: ' + ', '.join(words)
+    return 'one of ' + ', '.join(words)
 
 
 # name -> (default, type, description, additional constraints, floating point range)
@@ -94,18 +95,18 @@ def type_rule(name, value):
     Returns
     -------
     str
-        ``name: must be <type>, got <value>``.
+        ``name: must be <type>: <value>``.
 
     """
-    return f'{name}: must be {_TYPE_WORDS[SPECS[name][1]]}, got {value!r}'
+    return f'{name}: must be {_TYPE_WORDS[SPECS[name][1]]}: {value!r}'
 
 
 def range_rule(name, value):
     """Return why `value` is outside the descriptor's range of `name`, or ``None``."""
     floats = SPECS[name][4]
     if floats and not floats[0].from_value <= value <= floats[0].to_value:
-        return (f'{name}: must be within [{floats[0].from_value:g}, {floats[0].to_value:g}], '
-                f'got {value!r}')
+        return (f'{name}: must be within [{floats[0].from_value:g}, {floats[0].to_value:g}]: '
+                f'{value!r}')
     return None
 
 
@@ -156,12 +157,12 @@ def check(values):
 
     """
     if values['mode'] not in MODES:
-        raise ot.OrientationError(f'mode: must be {_words(MODES)}, got {values["mode"]!r}')
+        fail('mode', 'must be ' + _words(MODES), repr(values['mode']))
     if not values['frame_id'].strip():
-        raise ot.OrientationError(f'frame_id: must not be empty, got {values["frame_id"]!r}')
+        fail('frame_id', 'must not be empty', repr(values['frame_id']))
     for name in ('duration', 'rate', 'max_velocity', 'max_acceleration'):
         if not math.isfinite(values[name]):
-            raise ot.OrientationError(f'{name}: must be a finite number, got {values[name]}')
+            fail(name, 'must be a finite number', repr(values[name]))
 
 
 def plan(values, *, start=None, goal=None):

@@ -126,23 +126,26 @@ def plan_bench(node, executor, samples, repeats):
 def node_side_plan(samples, repeats):
     """Time the node's ~/plan callback in this process (no transport, no client decode)."""
     from nav_msgs.srv import GetPlan
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
 
     from orient_traj.ros.node import OrientTrajNode
     node = OrientTrajNode(parameter_overrides=[
         Parameter('rate', value=1000.0), Parameter('duration', value=(samples - 1) / 1000.0)])
     ask = GetPlan.Request()
     ask.start.pose.orientation.w = ask.goal.pose.orientation.w = 0.0
-    callback, convert = [], []
+    callback, convert, decode = [], [], []
     for _ in range(repeats):
         began = time.perf_counter()
         answer = node.plan_callback(ask, GetPlan.Response())
         middle = time.perf_counter()
-        serialize_message(answer)  # what rclpy does to send the answer
+        data = serialize_message(answer)  # what rclpy does to send the answer
+        sent = time.perf_counter()
+        deserialize_message(data, GetPlan.Response)  # what the Python client does
         callback.append(middle - began)
-        convert.append(time.perf_counter() - middle)
+        convert.append(sent - middle)
+        decode.append(time.perf_counter() - sent)
     node.destroy_node()
-    return np.array(callback) * 1e3, np.array(convert) * 1e3
+    return [np.array(times) * 1e3 for times in (callback, convert, decode)]
 
 
 def main():
@@ -164,7 +167,7 @@ def main():
     try:
         figures = stream_bench(node, executor, process, options.rate, options.duration)
         plan_ms = plan_bench(node, executor, options.plan_samples, options.repeats)
-        callback_ms, convert_ms = node_side_plan(options.plan_samples, options.repeats)
+        callback_ms, convert_ms, decode_ms = node_side_plan(options.plan_samples, options.repeats)
     finally:
         process.send_signal(signal.SIGINT)
         status = process.wait(timeout=10)
@@ -183,8 +186,12 @@ def main():
     print(f'GetPlan({options.plan_samples}) x {options.repeats}')
     print(f'  round trip            p50 {np.median(plan_ms):.2f} ms, '
           f'p99 {np.percentile(plan_ms, 99):.2f} ms')
-    print(f'  node callback         p50 {np.median(callback_ms):.2f} ms, '
-          f'+ answer serialization p50 {np.median(convert_ms):.2f} ms   (target < 10 ms)')
+    print(f'  node side             p50 {np.median(callback_ms + convert_ms):.2f} ms, '
+          f'p99 {np.percentile(callback_ms + convert_ms, 99):.2f} ms   (target < 10 ms): '
+          f'callback {np.median(callback_ms):.2f} + answer serialization '
+          f'{np.median(convert_ms):.2f}')
+    print(f'  Python client decode  p50 {np.median(decode_ms):.2f} ms   (rclpy building '
+          f'{options.plan_samples} PoseStamped objects; part of the round trip)')
     print(f'node exit status after SIGINT: {status}')
     return 0
 

@@ -179,12 +179,9 @@ class Restamped:
         return bytes(data)
 
 
-def _new(cls):
-    # The generated __init__ builds (and throws away) a default for every nested field,
-    # which makes a Path of 1,000 poses cost ~20 ms; filling the slots directly takes ~2 ms.
-    msg = object.__new__(cls)
-    msg._check_fields = False
-    return msg
+# The generated __init__ builds (and throws away) a default for every nested field, which
+# makes a Path of 1,000 poses cost ~20 ms; filling the slots directly, inline, takes ~1 ms.
+_new = object.__new__
 
 
 def path(frame_id, stamp_ns, stamps_ns, positions, quaternions):
@@ -212,22 +209,23 @@ def path(frame_id, stamp_ns, stamps_ns, positions, quaternions):
     """
     secs, nanosecs = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
     poses = []
+    append = poses.append
     for sec, nanosec, (px, py, pz), (qx, qy, qz, qw) in zip(
             secs.tolist(), nanosecs.tolist(), np.asarray(positions, float).tolist(),
             np.asarray(quaternions, float).tolist()):
         time = _new(Time)
-        time._sec, time._nanosec = sec, nanosec
+        time._check_fields, time._sec, time._nanosec = False, sec, nanosec
         header = _new(Header)
-        header._stamp, header._frame_id = time, frame_id
+        header._check_fields, header._stamp, header._frame_id = False, time, frame_id
         point = _new(Point)
-        point._x, point._y, point._z = px, py, pz
+        point._check_fields, point._x, point._y, point._z = False, px, py, pz
         quat = _new(Quaternion)
-        quat._x, quat._y, quat._z, quat._w = qx, qy, qz, qw
+        quat._check_fields, quat._x, quat._y, quat._z, quat._w = False, qx, qy, qz, qw
         pose = _new(Pose)
-        pose._position, pose._orientation = point, quat
+        pose._check_fields, pose._position, pose._orientation = False, point, quat
         stamped = _new(PoseStamped)
-        stamped._header, stamped._pose = header, pose
-        poses.append(stamped)
+        stamped._check_fields, stamped._header, stamped._pose = False, header, pose
+        append(stamped)
     return Path(header=Header(stamp=stamp(stamp_ns), frame_id=frame_id), poses=poses)
 
 
@@ -235,7 +233,7 @@ def _points(xyz):
     points = []
     for x, y, z in np.asarray(xyz, float).tolist():
         point = _new(Point)
-        point._x, point._y, point._z = x, y, z
+        point._check_fields, point._x, point._y, point._z = False, x, y, z
         points.append(point)
     return points
 

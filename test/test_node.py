@@ -382,6 +382,8 @@ def test_use_sim_time_stamps_follow_the_clock(harness):
     def tick(ns):
         clock.publish(Clock(clock=messages.stamp(ns)))
 
+    answer = h.call(Trigger, 'start', Trigger.Request())
+    assert not answer.success and 'no /clock' in answer.message
     tick(sim)
     h.wait(lambda: h.node.get_clock().now().nanoseconds == sim, 'sim time')
     h.start()
@@ -394,6 +396,21 @@ def test_use_sim_time_stamps_follow_the_clock(harness):
     stamps = [nanoseconds(m.header) for m in h.received('pose')]
     assert stamps == expected_stamps(stamps[0], 100.0, 11)
     assert sim < stamps[0] <= sim + 10**8
+
+
+def test_autostart_on_sim_time_waits_for_the_clock(harness):
+    h = harness(duration=0.05, rate=100.0, use_sim_time=True, autostart=True)
+    clock = h.client.create_publisher(Clock, '/clock', 10)
+    h.wait(lambda: clock.get_subscription_count() > 0, '/clock subscriber')
+    time.sleep(0.1)
+    assert h.node._run is None
+    sim = 50 * 10**9
+    for step in range(30):
+        clock.publish(Clock(clock=messages.stamp(sim + step * 5 * 10**6)))
+        time.sleep(0.005)
+    h.wait(lambda: h.count_of('pose') >= 6, 'the autostarted run')
+    stamps = [nanoseconds(m.header) for m in h.received('pose')]
+    assert stamps == expected_stamps(stamps[0], 100.0, 6) and stamps[0] > sim
 
 
 # -- the plan service -----------------------------------------------------------------

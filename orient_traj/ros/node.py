@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 NODE_NAME = 'orient_traj'
+RCLError = rclpy_implementation.RCLError
 NS_PER_S = messages.NS_PER_S
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -43,7 +44,6 @@ STREAMED = ('pose', 'orientation', 'twist')
 # Time from ~/start to sample 0, so that the path, the markers and the streaming thread's
 # start-up do not make the first samples late.
 LEAD_NS = 20_000_000
-RCLError = rclpy_implementation.RCLError
 # How long the streaming thread waits on a simulated clock before looking again; every
 # /clock update wakes it sooner.
 SIM_POLL_S = 0.1
@@ -51,6 +51,10 @@ SIM_POLL_S = 0.1
 
 class StartupError(Exception):
     """The node cannot start: the message is the one line to log."""
+
+
+class RunError(RuntimeError):
+    """A run cannot start now: the message says why."""
 
 
 def type_name(msg_type):
@@ -97,13 +101,12 @@ class Schedule:
 class _Run:
     """One run: the plan, its serialized messages and the state of its streaming thread."""
 
-    def __init__(self, number, values, traj, forward, backward):
+    def __init__(self, number, values, forward, backward):
         self.number = number
         self.values = values
-        self.traj = traj
         self.forward = forward
         self.backward = backward
-        self.count = len(traj.t)
+        self.count = len(forward['pose'])
         self.total = self.count if values['mode'] == 'once' else None
         self.schedule = None
         self.thread = None
@@ -145,10 +148,10 @@ class OrientTrajNode(Node):
         self._control = threading.Lock()
         self._run = None
         self._runs = 0
-        self._plan_group = MutuallyExclusiveCallbackGroup()
+        self._waiting_for_clock = False
         control_group = MutuallyExclusiveCallbackGroup()
         self.create_service(GetPlan, '~/plan', self.plan_callback,
-                            callback_group=self._plan_group)
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(Trigger, '~/start', self.start_callback,
                             callback_group=control_group)
         self.create_service(Trigger, '~/stop', self.stop_callback, callback_group=control_group)
@@ -163,7 +166,11 @@ class OrientTrajNode(Node):
             f'{values["goal"]}, {values["duration"]:g} s at {values["rate"]:g} Hz, mode '
             f'{values["mode"]}' + ('' if values['autostart'] else '; call ~/start to stream'))
         if values['autostart']:
-            self.start_run()
+            if self._clock_missing():
+                self._waiting_for_clock = True
+                self.get_logger().info('use_sim_time: autostart waits for the first /clock')
+            else:
+                self.start_run()
 
     # -- parameters -------------------------------------------------------------------
 
@@ -232,8 +239,12 @@ class OrientTrajNode(Node):
         ------
         orient_traj.OrientationError
             If the current parameters do not plan (they were checked when set).
+        RunError
+            If use_sim_time is on and no /clock has arrived yet.
 
         """
+        if self._clock_missing():
+            raise RunError('use_sim_time is true but no /clock has arrived yet')
         with self._control:
             values = self.values()
             traj = params.plan(values)
@@ -241,7 +252,7 @@ class OrientTrajNode(Node):
             forward = messages.stream(traj, frame_id)
             backward = (messages.stream(traj, frame_id, reverse=True)
                         if values['mode'] == 'pingpong' else forward)
-            run = _Run(self._runs + 1, values, traj, forward, backward)
+            run = _Run(self._runs + 1, values, forward, backward)
             placeholder = messages.Restamped.sentinel
             offsets = Schedule(0, values['rate']).stamp(np.arange(run.count, dtype=np.int64))
             path = messages.Restamped(messages.path(
@@ -275,16 +286,26 @@ class OrientTrajNode(Node):
     def _end_run(self, why):
         run, self._run = self._run, None
         if run is not None and run.thread.is_alive():
-            run.end = why
+            if run.end is None:
+                run.end = why
             run.wake.set()
             run.thread.join()
             return run
         return None
 
+    def _clock_missing(self):
+        # Simulated time stays 0 until the first /clock; a run stamped from 0 would burst out
+        # all at once when the clock arrives.
+        clock = self.get_clock()
+        return clock.ros_time_is_active and clock.now().nanoseconds == 0
+
     def _clock_callback(self, jump):
         run = self._run
         if run is not None:
             run.wake.set()
+        if self._waiting_for_clock and not self._clock_missing():
+            self._waiting_for_clock = False
+            self.start_run()
 
     def _stream(self, run):
         try:
@@ -347,7 +368,7 @@ class OrientTrajNode(Node):
         try:
             response.message = self.start_run()
             response.success = True
-        except ot.OrientationError as err:
+        except (ot.OrientationError, RunError) as err:
             response.message = str(err)
             response.success = False
             self.get_logger().error(f'~/start refused: {err}')

@@ -159,7 +159,7 @@ def main():
 
     process = subprocess.Popen(
         [NODE, '--ros-args', '-p', f'rate:={options.rate}', '-p',
-         f'duration:={options.duration}', '--log-level', 'warn'])
+         f'duration:={options.duration}'], stderr=subprocess.PIPE, text=True)
     rclpy.init()
     node = rclpy.create_node('orient_traj_bench')
     executor = SingleThreadedExecutor()
@@ -171,6 +171,8 @@ def main():
     finally:
         process.send_signal(signal.SIGINT)
         status = process.wait(timeout=10)
+        run_end = [line.split(': ', 1)[1] for line in process.stderr.read().splitlines()
+                   if 'run 1 completed' in line]
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
@@ -183,6 +185,7 @@ def main():
     print(f'  arrival interval      p50 {figures["p50_ms"]:.3f} ms, p99 {figures["p99_ms"]:.3f} '
           f'ms, max {figures["max_ms"]:.3f} ms   (target p99 < 2 ms)')
     print(f'  node CPU              {figures["cpu_pct"]:.1f} % of one core')
+    print(f'  node log              {run_end[0] if run_end else "no run-end line"}')
     print(f'GetPlan({options.plan_samples}) x {options.repeats}')
     print(f'  round trip            p50 {np.median(plan_ms):.2f} ms, '
           f'p99 {np.percentile(plan_ms, 99):.2f} ms')

@@ -266,11 +266,19 @@ def test_bad_parameters_are_refused_atomically_and_the_node_keeps_streaming(harn
     check_run(h, run, before, 11)
 
 
-def test_the_paper_matrix_is_accepted_with_orthonormalize(harness):
+def test_the_paper_matrix_is_accepted_with_orthonormalize_and_the_move_logged(harness,
+                                                                               capfd):
     h = harness(duration=0.1, rate=100.0)
     result = h.node.set_parameters_atomically([Parameter('orthonormalize', value=True),
                                                Parameter('goal', value=PAPER_MATRIX)])
     assert result.successful, result.reason
+    time.sleep(0.1)
+    logged = [line for line in capfd.readouterr().err.splitlines() if 'goal: matrix' in line]
+    assert len(logged) == 1 and '[WARN]' in logged[0], logged
+    run = h.run_once(11)
+    o = run['orientation'][-1].quaternion
+    u, _, vt = np.linalg.svd(np.array(PAPER_MATRIX[7:-1].split(', '), float).reshape(3, 3))
+    assert same_rotation([o.x, o.y, o.z, o.w], Rotation.from_matrix(u @ vt).as_quat())
 
 
 # -- streaming ------------------------------------------------------------------------

@@ -136,9 +136,10 @@ class OrientTrajNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._declare_parameters()
         try:
-            params.plan(self.values())
+            _, notes = params.plan(self.values())
         except ot.OrientationError as err:
             raise StartupError(f'invalid parameters: {err}') from None
+        self._note(notes)
         self.add_pre_set_parameters_callback(self._coerce_callback)
         self.add_on_set_parameters_callback(self._check_callback)
 
@@ -207,10 +208,15 @@ class OrientTrajNode(Node):
         values = self.values()
         values.update((p.name, p.value) for p in parameters if p.name in values)
         try:
-            params.plan(values)
+            _, notes = params.plan(values)
         except ot.OrientationError as err:
             return SetParametersResult(successful=False, reason=str(err))
+        self._note(notes)
         return SetParametersResult(successful=True)
+
+    def _note(self, notes):
+        for note in notes:
+            self.get_logger().warning(note)
 
     # -- runs -------------------------------------------------------------------------
 
@@ -247,7 +253,7 @@ class OrientTrajNode(Node):
             raise RunError('use_sim_time is true but no /clock has arrived yet')
         with self._control:
             values = self.values()
-            traj = params.plan(values)
+            traj, _ = params.plan(values)  # its notes were logged when the values were set
             frame_id = values['frame_id']
             forward = messages.stream(traj, frame_id)
             backward = (messages.stream(traj, frame_id, reverse=True)
@@ -400,11 +406,12 @@ class OrientTrajNode(Node):
             ends.append((given, np.array([position.x, position.y, position.z]))
                         if given.any() else (None, None))
         try:
-            traj = params.plan(values, start=ends[0][0], goal=ends[1][0])
+            traj, notes = params.plan(values, start=ends[0][0], goal=ends[1][0])
         except ot.OrientationError as err:
             self.get_logger().error(f'~/plan refused: {err}')
             response.plan = Path(header=Header(stamp=messages.stamp(now_ns), frame_id=frame_id))
             return response
+        self._note(notes)
         positions = traj.positions
         if ends[0][0] is not None or ends[1][0] is not None:
             first = positions[0] if ends[0][1] is None else ends[0][1]

@@ -1,5 +1,7 @@
 """The node's parameters: declarations, descriptors, and the plan they describe."""
 import math
+import threading
+import warnings
 
 import orient_traj as ot
 from orient_traj.errors import fail
@@ -13,6 +15,7 @@ MAX_DURATION = 86400.0
 MAX_RATE = 10000.0
 MAX_LIMIT = 1e9
 
+_PLANNING = threading.Lock()
 _STRING = ParameterType.PARAMETER_STRING
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _BOOL = ParameterType.PARAMETER_BOOL
@@ -178,8 +181,10 @@ def plan(values, *, start=None, goal=None):
 
     Returns
     -------
-    orient_traj.Trajectory
+    traj : orient_traj.Trajectory
         N = round(duration*rate) + 1 samples at t_i = i/rate.
+    notes : list of str
+        The core's warnings (a projected matrix, a gimbal lock), for the node's log.
 
     Raises
     ------
@@ -188,16 +193,20 @@ def plan(values, *, start=None, goal=None):
 
     """
     check(values)
-    return ot.plan(
-        values['start'] if start is None else start,
-        values['goal'] if goal is None else goal,
-        waypoints=tuple(values['waypoints']),
-        method=values['method'],
-        profile=values['profile'],
-        duration=values['duration'],
-        rate=values['rate'],
-        euler_seq=values['euler_seq'] or None,
-        orthonormalize=values['orthonormalize'],
-        max_velocity=values['max_velocity'] or None,
-        max_acceleration=values['max_acceleration'] or None,
-    )
+    # catch_warnings swaps process-wide state: one plan at a time across executor threads.
+    with _PLANNING, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        traj = ot.plan(
+            values['start'] if start is None else start,
+            values['goal'] if goal is None else goal,
+            waypoints=tuple(values['waypoints']),
+            method=values['method'],
+            profile=values['profile'],
+            duration=values['duration'],
+            rate=values['rate'],
+            euler_seq=values['euler_seq'] or None,
+            orthonormalize=values['orthonormalize'],
+            max_velocity=values['max_velocity'] or None,
+            max_acceleration=values['max_acceleration'] or None,
+        )
+    return traj, list(dict.fromkeys(str(w.message) for w in caught))

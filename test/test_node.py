@@ -266,8 +266,7 @@ def test_bad_parameters_are_refused_atomically_and_the_node_keeps_streaming(harn
     check_run(h, run, before, 11)
 
 
-def test_the_paper_matrix_is_accepted_with_orthonormalize_and_the_move_logged(harness,
-                                                                               capfd):
+def test_the_paper_matrix_is_projected_with_orthonormalize_and_it_is_logged(harness, capfd):
     h = harness(duration=0.1, rate=100.0)
     result = h.node.set_parameters_atomically([Parameter('orthonormalize', value=True),
                                                Parameter('goal', value=PAPER_MATRIX)])

@@ -180,7 +180,7 @@ class Restamped:
 
 
 # The generated __init__ builds (and throws away) a default for every nested field, which
-# makes a Path of 1,000 poses cost ~20 ms; filling the slots directly, inline, takes ~1 ms.
+# makes a Path of 1,000 poses cost ~20 ms; filling the slots directly, inline, takes ~2 ms.
 _new = object.__new__
 
 

@@ -1,1 +1,1 @@
-"""The ROS 2 shell of orient_traj: the node, its parameters and its messages."""
+"""The ROS 2 shell of orient_traj: the only place, with bag/, that imports rclpy."""

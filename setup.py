@@ -29,6 +29,7 @@ EXTRAS = {
         'flake8-docstrings==1.7.0',
         'flake8-import-order==0.19.2',
         'flake8-quotes==3.4.0',
+        'mypy==2.4.1',
         'pydocstyle==6.3.0',
     ],
 }

@@ -1,11 +1,12 @@
 """The exceptions of orient_traj: one base class for every bad input."""
+from typing import NoReturn
 
 
 class OrientationError(ValueError):
     """Bad input: the message names the input, the rule and the measured value."""
 
 
-def fail(name, rule, value):
+def fail(name: str, rule: str, value: str) -> NoReturn:
     """
     Raise an :class:`OrientationError` worded ``name: rule: value``.
 

@@ -35,7 +35,7 @@ class _Expression:
     def __init__(self, text, name):
         self.name = name
         self.text = text
-        self.tokens = []
+        self.tokens: list[float | str] = []
         for match in _TOKEN.finditer(text):
             number, word, other = match.groups()
             if word is not None and word != 'pi':

@@ -2,6 +2,7 @@
 from dataclasses import dataclass, field
 import io
 import json
+from typing import Optional
 
 import numpy as np
 
@@ -60,10 +61,10 @@ class Trajectory:
     method: str
     profile: str
     duration: float
-    rate: float = None
-    euler_seq: str = None
-    matrix_defect: np.ndarray = None
-    matrix_det: np.ndarray = None
+    rate: Optional[float] = None
+    euler_seq: Optional[str] = None
+    matrix_defect: Optional[np.ndarray] = None
+    matrix_det: Optional[np.ndarray] = None
     metrics: dict = field(default_factory=dict)
 
     def __len__(self):

@@ -1,5 +1,6 @@
-"""The orient_traj ROS 2 node: parameters, fixed-rate streaming, the plan/start/stop services."""
+"""The orient_traj ROS 2 node: parameters, fixed-rate streaming, recording, the services."""
 from fractions import Fraction
+import os
 import sys
 import threading
 
@@ -8,6 +9,8 @@ from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
+from orient_traj.bag import naming
+from orient_traj.bag.writer import Recorder
 from orient_traj.ros import messages, params
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -114,6 +117,7 @@ class _Run:
         self.end = None
         self.published = 0
         self.late = 0
+        self.recorder = None
 
 
 class OrientTrajNode(Node):
@@ -146,8 +150,13 @@ class OrientTrajNode(Node):
         self._publishers_by_topic = {
             topic: self.create_publisher(msg_type, '~/' + topic, qos)
             for topic, msg_type, qos in TOPICS}
+        self._topic_names = {topic: publisher.topic_name
+                             for topic, publisher in self._publishers_by_topic.items()}
         self._control = threading.Lock()
         self._run = None
+        # The bag of the latest run; the streaming thread that writes to it is joined before
+        # it is replaced, and writing to a closed one does nothing.
+        self._recorder = None
         self._runs = 0
         self._waiting_for_clock = False
         control_group = MutuallyExclusiveCallbackGroup()
@@ -222,13 +231,17 @@ class OrientTrajNode(Node):
 
     def topics(self):
         """Return (resolved topic name, type name, QoS profile) of every published topic."""
-        return [(self._publishers_by_topic[topic].topic_name, type_name(msg_type), qos)
+        return [(self._topic_names[topic], type_name(msg_type), qos)
                 for topic, msg_type, qos in TOPICS]
 
     def _publish(self, topic, data, stamp_ns):
         # Every message leaves through here, serialized, with its stamp: the one place a
         # recorder of runs attaches to.
         self._publishers_by_topic[topic].publish(data)
+        recorder = self._recorder
+        if recorder is not None:
+            # Only queues: the file is written by the recorder's own thread.
+            recorder.write(self._topic_names[topic], data, stamp_ns)
 
     def start_run(self):
         """
@@ -268,6 +281,12 @@ class OrientTrajNode(Node):
                 messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
             self._end_run('restarted')
             self._runs = run.number
+            if values['record_dir']:
+                # Before the start is stamped, so that opening the bag does not eat the lead.
+                run.recorder = Recorder(
+                    os.path.expanduser(values['record_dir']), naming.run_name(), self.topics(),
+                    values, ot.__version__, on_error=lambda text: self._run_logger().error(text))
+            self._recorder = run.recorder
             start_ns = self.get_clock().now().nanoseconds + LEAD_NS
             run.schedule = Schedule(start_ns, values['rate'])
             self._publish('path', path.stamped(start_ns + offsets), start_ns)
@@ -313,6 +332,11 @@ class OrientTrajNode(Node):
             self._waiting_for_clock = False
             self.start_run()
 
+    def _run_logger(self):
+        # After shutdown the node's logger can no longer reach /rosout; say it on the console.
+        return (self.get_logger() if self.context.ok()
+                else rclpy.logging.get_logger(self.get_name() + '.run'))
+
     def _stream(self, run):
         try:
             self._stream_samples(run)
@@ -321,13 +345,22 @@ class OrientTrajNode(Node):
                 raise
             # SIGINT shut the context down under the thread before destroy_node could stop it.
             run.end = 'shut down'
+        finally:
+            if run.recorder is not None:
+                run.recorder.close()
         schedule, j = run.schedule, run.published
         span = (schedule.stamp(j - 1) - schedule.start_ns) / NS_PER_S if j else 0.0
-        # After shutdown the node's logger can no longer reach /rosout; say it on the console.
-        logger = (self.get_logger() if self.context.ok()
-                  else rclpy.logging.get_logger(self.get_name() + '.run'))
+        logger = self._run_logger()
         logger.info(f'run {run.number} {run.end}: {j} samples published, span {span:.6f} s, '
                     f'{run.late} late ticks')
+        recorder = run.recorder
+        if recorder is not None:
+            line = (f'run {run.number} recorded {recorder.message_count} messages in '
+                    f'{recorder.path}')
+            if recorder.error is None:
+                logger.info(line)
+            else:
+                logger.warning(line + ' (recording stopped at the error above)')
 
     def _stream_samples(self, run):
         clock = self.get_clock()

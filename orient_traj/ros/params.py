@@ -61,8 +61,9 @@ SPECS = {
                      '(0: unset)', 'rad/s, >= 0', _range(MAX_LIMIT)),
     'max_acceleration': (0.0, _DOUBLE, 'Angular acceleration limit of the trapezoidal profile '
                          'in rad/s^2 (0: unset)', 'rad/s^2, >= 0', _range(MAX_LIMIT)),
-    'record_dir': ('', _STRING, 'Directory each run is recorded into as a bag (empty: off)',
-                   'path or empty', None),
+    'record_dir': ('', _STRING, 'Directory each run is recorded into as a bag directory '
+                   '<record_dir>/<run name>/ (empty: off; ~ is expanded)', 'path or empty',
+                   None),
 }
 
 NAMES = tuple(SPECS)
@@ -146,7 +147,7 @@ def coerce(parameter):
 
 def check(values):
     """
-    Check what the core does not: the mode, the frame and the record directory.
+    Check what the core does not: the mode, the frame, finite numbers, the record path.
 
     Parameters
     ----------
@@ -166,6 +167,10 @@ def check(values):
     for name in ('duration', 'rate', 'max_velocity', 'max_acceleration'):
         if not math.isfinite(values[name]):
             fail(name, 'must be a finite number', repr(values[name]))
+    # Whether the directory can be made is only known when a run starts (mounts, permissions
+    # and free space change); a run that cannot record logs why and streams on.
+    if '\0' in values['record_dir']:
+        fail('record_dir', 'must be a path without NUL characters', repr(values['record_dir']))
 
 
 def plan(values, *, start=None, goal=None):

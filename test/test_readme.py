@@ -1,4 +1,5 @@
-"""The README tells the truth: every shell and Python block in it runs (issue 5).
+"""
+The README tells the truth: every shell and Python block in it runs (issue 5).
 
 Blocks fenced ``sh`` and ``python`` are extracted from README.md and executed in a scratch
 directory that sees the repository's ``.venv``, ``config`` and ``run``; ``text`` blocks are

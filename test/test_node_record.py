@@ -264,7 +264,8 @@ def test_every_run_is_recorded_as_it_was_published(tmp_path, listener, capfd):
     log = capfd.readouterr().err
     for number, (bag, raw) in enumerate(zip(found, recorded), 1):
         count = sum(len(items) for items in raw.values())
-        assert f'run {number} recorded {count} messages in {bag}' in log
+        assert f'mode once, recording to {bag}\n' in log
+        assert f'run {number} recorded {count} messages in {bag}\n' in log
     assert [f'run {n} {why}' in log for n, why in ((1, 'completed'), (2, 'restarted'),
                                                    (3, 'stopped'))] == [True] * 3
 
@@ -347,6 +348,7 @@ def test_an_unwritable_record_dir_is_one_error_line_and_streaming_goes_on(
     log = capfd.readouterr().err
     errors = [line for line in log.splitlines() if '[ERROR]' in line]
     assert len(errors) == 1 and 'Not a directory' in errors[0], log
+    assert 'run 1 started: 301 samples at 1000 Hz over 0.3 s, mode once, not recording' in log
     assert 'run 1 recorded 0 messages in' in log and 'run 1 completed: 301 samples' in log
 
 

@@ -297,6 +297,9 @@ class OrientTrajNode(Node):
             run.thread.start()
         message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
                    f'over {traj.t[-1]:g} s, mode {values["mode"]}')
+        if run.recorder is not None:
+            message += (f', recording to {run.recorder.path}' if run.recorder.error is None
+                        else ', not recording (see the error above)')
         self.get_logger().info(message)
         return message
 

@@ -14,7 +14,7 @@ CONVERT_ALL = ('quaternion', 'quaternion_wxyz', 'matrix', 'rpy', 'rpy_deg', 'eul
                'euler_ZXZ_deg', 'axis_angle', 'axis_angle_deg', 'rotation_vector')
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """An argument parser whose errors are one line on stderr and exit status 2."""
 
     def error(self, message):
@@ -27,9 +27,9 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def _build_parser():
-    parser = _Parser(prog='orient-traj', description='Orientation trajectories from any '
-                     'representation: convert, plan, compare, stream, record, replay, plot.')
-    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
+    parser = OneLineParser(prog='orient-traj', description='Orientation trajectories from any '
+                           'representation: convert, plan, compare, stream, record, replay, plot.')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=OneLineParser)
     sub.required = True
 
     convert = sub.add_parser('convert', help='print an orientation in other representations')

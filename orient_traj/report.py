@@ -1,5 +1,4 @@
 """The `plot` and `compare` sub-commands: the paper's figures and metrics from plans and bags."""
-import argparse
 import collections
 import json
 import math
@@ -10,6 +9,7 @@ import sys
 import numpy as np
 
 from orient_traj import plot
+from orient_traj.cli import OneLineParser
 from orient_traj.errors import OrientationError
 from orient_traj.rotations.quaternion import quaternion_conjugate, quaternion_multiply
 from orient_traj.trajectory import chordal_speed, CSV_COLUMNS, METHODS, plan
@@ -31,14 +31,6 @@ PLOT_FILES = ('sphere.png', 'speed.png', 'rates.png', 'frames.png')
 #: a label for the titles and how α was obtained (None: analytic).
 Series = collections.namedtuple(
     'Series', 't quaternions angular_velocity angular_acceleration speed label alpha_note')
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line on stderr and exit status 2."""
-
-    def error(self, message):
-        """Print one line naming the problem and exit with status 2."""
-        self.exit(USAGE_ERROR, f'{self.prog}: error: {message}\n')
 
 
 def _bad(source, rule):
@@ -315,9 +307,9 @@ def plot_main(argv=None):
         0, 2 for bad input (one line on stderr), 1 if the figures cannot be written.
 
     """
-    parser = _Parser(prog='orient-traj plot', description="The paper's figures (unit-sphere "
-                     'trace, speed V, ω and α, moving frame) from a recorded bag or from a '
-                     '`plan --format csv|json` file.')
+    parser = OneLineParser(prog='orient-traj plot', description="The paper's figures (unit-sphere "
+                           'trace, speed V, ω and α, moving frame) from a recorded bag or from a '
+                           '`plan --format csv|json` file.')
     parser.add_argument('source', metavar='BAG_OR_FILE',
                         help='bag directory, .mcap file, or plan csv/json file')
     parser.add_argument('-o', '--output', metavar='DIR', default='plots',

@@ -7,18 +7,11 @@ path that is not a bag, a bag truncated beyond use), 1 for any other failure, al
 with one line on stderr and never a traceback.
 
 """
-import argparse
 import signal
 import sys
 
+from orient_traj.cli import OneLineParser
 from orient_traj.errors import OrientationError
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (``prog: error: message``), exit 2."""
-
-    def error(self, message):
-        self.exit(2, f'{self.prog}: error: {message}\n')
 
 
 def _parse(parser, argv):
@@ -36,8 +29,8 @@ def _fail(prog, message, status=2):
 
 def info_parser():
     """Return the parser of ``orient-traj info``."""
-    parser = _Parser(prog='orient-traj info',
-                     description='Summarize a recorded bag like `ros2 bag info`.')
+    parser = OneLineParser(prog='orient-traj info',
+                           description='Summarize a recorded bag like `ros2 bag info`.')
     parser.add_argument('bag', metavar='BAG', help='a bag directory or an .mcap file')
     parser.add_argument('--reindex', action='store_true',
                         help='rebuild metadata.yaml from the file and repair a file cut short '
@@ -80,8 +73,8 @@ def info_main(argv=None):
 
 def replay_parser():
     """Return the parser of ``orient-traj replay``."""
-    parser = _Parser(prog='orient-traj replay',
-                     description='Republish a recorded bag: the same bytes, QoS and timing.')
+    parser = OneLineParser(prog='orient-traj replay',
+                           description='Republish a recorded bag: the same bytes, QoS and timing.')
     parser.add_argument('bag', metavar='BAG', help='a bag directory or an .mcap file')
     parser.add_argument('--rate', default='1.0', metavar='X',
                         help='speed factor, > 0 (default 1)')

@@ -161,10 +161,10 @@ def _key(value, name, orthonormalize):
         return value
     if isinstance(value, str):
         return parse_spec(value, name=name, orthonormalize=orthonormalize)
-    q = to_quaternion('quaternion', value, name=name)
-    if q.shape != (4,):
+    if np.shape(value) != (4,):
         fail(name, 'orientation must be text or one (4,) quaternion x, y, z, w',
-             f'shape {np.shape(value)}')
+             repr(value) if np.ndim(value) == 0 else f'shape {np.shape(value)}')
+    q = to_quaternion('quaternion', value, name=name)
     return Orientation(parse_kind('quaternion'), q, q, np.zeros(3), 0.0)
 
 
@@ -272,6 +272,9 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
     """
     check_method(method)
     check_profile(profile)
+    if euler_seq:
+        # Checked whatever the method, so that a mistyped sequence is never silently unused.
+        _euler_sequence((), euler_seq)
     v_max = None if max_velocity is None else _positive('max_velocity', max_velocity)
     a_max = None if max_acceleration is None else _positive('max_acceleration',
                                                             max_acceleration)

@@ -4,7 +4,7 @@
 #    one core, from /proc), samples lost, arrival intervals, and the bag it wrote.
 # 2. `orient-traj replay BAG --report` republishes that bag into a subscriber in this
 #    process: messages received, and the replay's lateness p50/p99/max vs the recording.
-#     .venv/bin/python bench/record_replay.py [--rate 1000] [--duration 10] [--rounds 1]
+#     .venv/bin/python bench/record_replay.py [--rate 1000] [--duration 10] [--rounds 2]
 import argparse
 import glob
 import os
@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -66,18 +67,20 @@ def replay_run(bag):
     for topic, msg_type in zip(stream.TOPICS, (PoseStamped, QuaternionStamped, TwistStamped)):
         node.create_subscription(msg_type, f'/orient_traj/{topic}', counter(topic), qos,
                                  raw=True)
+    # spin() waits in the middleware; a spin_once() loop would take CPU from the replay.
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     process = subprocess.Popen([CLI, 'replay', bag, '--report', '--wait', '20'],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        while process.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
-        # Whatever is still in flight after replay acknowledged everything.
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        out, err = process.communicate(timeout=120)
+        # What is still in flight after the replay saw everything acknowledged.
+        time.sleep(0.5)
     finally:
-        out, err = process.communicate()
+        if process.poll() is None:
+            process.kill()
         executor.shutdown()
+        spinner.join(timeout=5)
         node.destroy_node()
     if process.returncode:
         sys.exit(f'bench: replay failed: {err.strip()}')
@@ -89,7 +92,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--rate', type=float, default=1000.0)
     parser.add_argument('--duration', type=float, default=10.0)
-    parser.add_argument('--rounds', type=int, default=1,
+    parser.add_argument('--rounds', type=int, default=2,
                         help='alternate plain and recording runs this many times')
     options = parser.parse_args()
 

@@ -3,7 +3,7 @@
 # Orientation text is the call form of INTERFACE section 1; it needs no quotes in YAML.
 orient_traj:
   ros__parameters:
-    start: quaternion(0, 0, 0, 1)
+    start: euler_WUW(0, 0, 0)
     goal: euler_WUW(0, 2.3562, -pi/2)
     # Orientations passed through in order, as a block list, e.g.
     #   waypoints:

@@ -51,14 +51,45 @@ def test_readme_has_the_two_quick_start_commands_first():
     assert 'exec ./run test' in ci
 
 
-@pytest.mark.parametrize('index', range(len(blocks('sh'))))
-def test_shell_block_runs(scratch, index):
+def _run_block(scratch, index):
     script = _script(blocks('sh')[index])
     result = subprocess.run(['bash', '-e', '-c', script], cwd=scratch, capture_output=True,
                             text=True, timeout=240, env=dict(os.environ, PYTHONUNBUFFERED='1'))
     assert result.returncode == 0, f'{script}\n--- stdout\n{result.stdout}\n--- stderr\n' \
         f'{result.stderr}'
     assert 'Traceback' not in result.stderr
+    return result
+
+
+@pytest.mark.parametrize('index', range(1, len(blocks('sh'))))
+def test_shell_block_runs(scratch, index):
+    _run_block(scratch, index)
+
+
+def test_quick_start_demo_makes_what_it_says(scratch):
+    """``./run demo``: a bag per method, figures read back from each, the table (issue 4)."""
+    import orient_traj as ot
+    from orient_traj.report import METRIC_COLUMNS
+    result = _run_block(scratch, 0)
+    out = scratch / 'demo_out'
+    assert 'demo_out' in result.stdout and 'replay: sent' in result.stdout
+    bags = sorted((out / 'bags').iterdir())
+    assert len(bags) == len(ot.METHODS)
+    for bag in bags:
+        assert (bag / 'metadata.yaml').stat().st_size > 500
+        assert (bag / f'{bag.name}_0.mcap').stat().st_size > 10_000
+    for method in ot.METHODS:
+        pngs = sorted((out / 'figures' / method).glob('*.png'))
+        assert [p.name for p in pngs] == ['frames.png', 'rates.png', 'speed.png', 'sphere.png']
+        assert all(p.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and p.stat().st_size > 10_000
+                   for p in pngs)
+        info = (out / 'info' / f'{method}.txt').read_text(encoding='utf-8')
+        assert 'Count: 101' in info and re.search(rf'method +: {method}\n', info)
+    rows = (out / 'compare' / 'metrics.csv').read_text(encoding='utf-8').splitlines()
+    assert rows[0] == ','.join(METRIC_COLUMNS)
+    assert [row.split(',')[0] for row in rows[1:]] == list(ot.METHODS)
+    spread = {row.split(',')[0]: float(row.split(',')[2]) for row in rows[1:]}
+    assert spread['slerp'] == pytest.approx(1.0, abs=1e-9) and spread['lerp'] > 1.2
 
 
 @pytest.fixture

@@ -32,7 +32,7 @@ def _words(words):
 
 # name -> (default, type, description, additional constraints, floating point range)
 SPECS = {
-    'start': ('quaternion(0, 0, 0, 1)', _STRING,
+    'start': ('euler_WUW(0, 0, 0)', _STRING,
               'Start orientation, e.g. euler_ZXZ(0, 3*pi/4, -pi/2); a 4x4 matrix(...) '
               'also gives the start position', 'orientation text (INTERFACE section 1)', None),
     'goal': ('euler_WUW(0, 2.3562, -pi/2)', _STRING,

@@ -522,6 +522,33 @@ def test_launch_overrides_yaml_cannot_read_are_one_line():
         assert len(lines) == 1 and name in lines[0] and 'error not set' not in lines[0], text
 
 
+PARAMS_FILES = {
+    # The kind: [..] form unquoted in a params file: YAML reads a mapping, i.e. goal.quaternion.
+    'mapping': 'orient_traj:\n  ros__parameters:\n    goal:\n      quaternion: [0, 0, 0, 1]\n',
+    'inline': 'orient_traj:\n  ros__parameters:\n    goal: quaternion: [0, 0, 0, 1]\n',
+}
+
+
+@pytest.mark.xfail(strict=True, reason='bug: a params file whose goal is the mapping '
+                   '{quaternion: [...]} starts the node with the default goal (goal.quaternion '
+                   'is ignored); an invalid one prints rcl\'s extra line')
+@pytest.mark.parametrize('form', sorted(PARAMS_FILES))
+def test_params_file_kind_list_mistakes_are_refused_in_one_line(form, tmp_path):
+    params_file = tmp_path / 'params.yaml'
+    params_file.write_text(PARAMS_FILES[form])
+    child = subprocess.Popen([NODE, '--ros-args', '--params-file', str(params_file)],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             env=os.environ.copy())
+    try:
+        status = child.wait(timeout=3)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        pytest.fail('the node started: ' + child.communicate()[0].strip())
+    text = child.communicate()[0]
+    lines = text.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and 'goal' in lines[0], text
+
+
 # ---------------------------------------------------------------- the running node
 
 class Running:
@@ -529,6 +556,7 @@ class Running:
 
     def __init__(self):
         self.node = OrientTrajNode(namespace=NAMESPACE, parameter_overrides=[
+            Parameter('start', value=START), Parameter('goal', value=GOAL),
             Parameter('duration', value=STREAM_DURATION), Parameter('rate', value=STREAM_RATE)])
         self.client = rclpy.create_node('bad_input_client')
         self.raw = []
@@ -668,6 +696,26 @@ def test_plan_service_refuses_with_an_empty_path(running, label, end, quaternion
     good = running.call(GetPlan, 'plan', parameter_request())
     assert len(good.plan.poses) == STREAM_SAMPLES
     running.streams_correctly()
+
+
+@pytest.mark.xfail(strict=True, reason='bug: ~/plan takes a NaN or inf position as given and '
+                   'answers a Path of non-finite positions, with nothing in the log')
+@pytest.mark.parametrize('end, position', [('start', (math.nan, 0.0, 0.0)),
+                                           ('goal', (0.0, math.inf, 0.0))], ids=['nan', 'inf'])
+def test_plan_service_refuses_non_finite_positions(running, end, position):
+    request = parameter_request()
+    pose = getattr(request, end).pose
+    pose.orientation.w = 1.0
+    pose.position.x, pose.position.y, pose.position.z = position
+    with running.lock:
+        running.logs.clear()
+    answer = running.call(GetPlan, 'plan', request)
+    try:
+        assert answer.plan.poses == [], 'a Path was answered'
+        wait(lambda: any(f'~/plan refused: {end}' in m.msg for m in running.logs),
+             'the refusal in /rosout', timeout=2.0)
+    finally:
+        running.streams_correctly()
 
 
 def test_table_is_large_and_reaches_every_entry_point():

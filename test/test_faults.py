@@ -178,6 +178,7 @@ def _check_answer(command, status, stdout, stderr, readable):
         assert f'sent {readable} of {readable} messages' in stdout, stdout
     else:
         assert all(os.path.getsize(p) > 0 for p in stdout.split()), stdout
+        assert 'is truncated' in stderr and len(stderr.strip().splitlines()) == 1, stderr
 
 
 @pytest.mark.parametrize('command', sorted(COMMANDS))

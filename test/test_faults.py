@@ -49,9 +49,10 @@ import contextlib, io, json, sys, traceback, warnings
 from orient_traj.cli import main
 results = []
 for argv in json.load(sys.stdin):
-    warnings.resetwarnings()
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    # catch_warnings: each case starts from the interpreter's filters, as a fresh process.
+    with warnings.catch_warnings(), contextlib.redirect_stdout(out), \
+            contextlib.redirect_stderr(err):
         try:
             status = main(argv)
         except SystemExit as exit_:

@@ -532,7 +532,7 @@ PARAMS_FILES = {
 
 @pytest.mark.xfail(strict=True, reason='bug: a params file whose goal is the mapping '
                    '{quaternion: [...]} starts the node with the default goal (goal.quaternion '
-                   'is ignored); an invalid one prints rcl\'s extra line')
+                   "is ignored); an invalid one prints rcl's extra line")
 @pytest.mark.parametrize('form', sorted(PARAMS_FILES))
 def test_params_file_kind_list_mistakes_are_refused_in_one_line(form, tmp_path):
     params_file = tmp_path / 'params.yaml'

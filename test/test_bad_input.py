@@ -59,8 +59,6 @@ NODE_PARAMS = ('start', 'goal', 'waypoints', 'method', 'profile', 'duration', 'r
 CLI_OPTIONS = {'start': '--start', 'goal': '--goal', 'method': '--method',
                'profile': '--profile', 'samples': '--samples', 'duration': '--duration',
                'rate': '--rate', 'euler_seq': '--euler-seq', 'max_velocity': '--max-velocity'}
-OVERFLOW_BUG = ('bug: |q| of huge values overflows in numpy: a RuntimeWarning, which the CLI '
-                'prints as an extra stderr line')
 RCLPY_TYPE_BUG = ('bug: a value of the wrong type at run time gets rclpy\'s "Wrong parameter '
                   'type, expected ..." reason, which names neither the input nor the value')
 
@@ -185,8 +183,7 @@ CASES = [
     orientation('short_quaternion', 'quaternion_wxyz(0.9, 0.1, 0, 0)', 'unit norm',
                 '|q| = 0.9055', param='start'),
     orientation('overflowing_quaternion', 'quaternion(1e308, 1e308, 0, 0)', 'unit norm',
-                '|q| = inf', lib={'xfail': OVERFLOW_BUG}, cli={'xfail': OVERFLOW_BUG},
-                convert={'xfail': OVERFLOW_BUG}),
+                '|q| = 1.41421e+308'),
     orientation('reflection', 'matrix(1, 0, 0, 0, 1, 0, 0, 0, -1)', r'det\(R\) must be > 0',
                 'det(R) = -1'),
     orientation('point_reflection', 'matrix(-1, 0, 0, 0, -1, 0, 0, 0, -1)',
@@ -336,9 +333,7 @@ def test_library_refuses(case):
         assert str(parsed.value) == str(caught.value)
 
 
-@pytest.mark.filterwarnings('ignore::RuntimeWarning')
-@pytest.mark.xfail(strict=True, reason='bug: axis_angle(1e308, 1e308, 0, 1) is the identity, '
-                   "rotation_vector(1e308, 1e308, 0) a NaN error named 'quaternion'")
+@pytest.mark.filterwarnings('error::RuntimeWarning')
 def test_library_refuses_silently_wrong_rotations_of_huge_vectors():
     # The axis's norm overflows to inf, so the axis normalizes to zero. Either the rotation
     # about (1, 1, 0) or a one-line refusal naming the input is right.
@@ -668,7 +663,7 @@ SERVICE_CASES = [
     ('negative_inf', 'goal', (0.0, -math.inf, 0.0, 0.0), FINITE, '-inf'),
     ('long', 'goal', (0.0, 0.0, 0.0, 2.0), 'unit norm', '|q| = 2'),
     ('short', 'start', (0.1, 0.0, 0.0, 0.9), 'unit norm', '|q| = 0.9055'),
-    ('overflow', 'goal', (1e308, 1e308, 0.0, 0.0), 'unit norm', '|q| = inf'),
+    ('overflow', 'goal', (1e308, 1e308, 0.0, 0.0), 'unit norm', '|q| = 1.41421e+308'),
 ]
 
 

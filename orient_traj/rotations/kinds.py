@@ -15,6 +15,7 @@ from orient_traj.rotations.matrix import (
 
 QUATERNION_NORM_LIMIT = 1e-2
 HOMOGENEOUS_LIMIT = 1e-6
+MAX_ANGLE = 1e6
 # Every kind, as written in text and accepted by the API (``_deg`` where angles are).
 BASE_KINDS = ('quaternion', 'quaternion_wxyz', 'matrix', 'euler_<SEQ>', 'rpy', 'axis_angle',
               'rotation_vector')
@@ -86,8 +87,27 @@ def _row_name(name, i, single):
     return name if single else f'{name}[{i}]'
 
 
+def safe_norm(v):
+    """Euclidean norms over the last axis that do not overflow on huge finite values."""
+    v = np.asarray(v, dtype=float)
+    top = np.max(np.abs(v), axis=-1)
+    scale = np.where(top > 0, top, 1.0)
+    with np.errstate(over='ignore'):
+        return top * np.sqrt(np.sum((v / scale[..., None]) ** 2, axis=-1))
+
+
+def _check_angles(angles, name, single):
+    """Refuse angles (rad) so large that a float cannot tell rotations apart there."""
+    bad = np.abs(angles) > MAX_ANGLE
+    if np.any(bad):
+        i = int(np.argmax(np.any(bad, axis=-1) if bad.ndim > 1 else bad))
+        worst = float(np.max(np.abs(np.atleast_2d(angles)[i])))
+        fail(_row_name(name, i, single), f'angles must be within ±{limit_text(MAX_ANGLE)} rad '
+             '(floats cannot tell rotations apart beyond)', f'got {worst:.4g} rad')
+
+
 def _check_quaternions(q, name, single):
-    norm = np.linalg.norm(q, axis=-1)
+    norm = safe_norm(q)
     bad = np.abs(norm - 1) > QUATERNION_NORM_LIMIT
     if np.any(bad):
         i = int(np.argmax(bad))
@@ -141,16 +161,21 @@ def to_quaternion(kind, values, *, name='values', orthonormalize=False):
     elif kind.base == 'matrix':
         q = _matrices_to_quaternion(values, name, single, orthonormalize)[0]
     elif kind.base in ('euler', 'rpy'):
+        _check_angles(values * scale, name, single)
         q = quaternion_from_euler(kind.seq, values * scale)
     elif kind.base == 'axis_angle':
-        axis_norm = np.linalg.norm(values[:, :3], axis=-1)
+        axis_norm = safe_norm(values[:, :3])
         bad = (axis_norm == 0) & (values[:, 3] != 0)
         if np.any(bad):
             i = int(np.argmax(bad))
             fail(_row_name(name, i, single), 'axis_angle axis must be non-zero when the '
                  'angle is non-zero', f'axis (0, 0, 0), angle {values[i, 3]:g}')
-        q = quaternion_from_axis_angle(values * np.array([1, 1, 1, scale]))
+        _check_angles(values[:, 3] * scale, name, single)
+        # A unit axis first, so that huge finite axes do not overflow.
+        unit = values[:, :3] / np.where(axis_norm > 0, axis_norm, 1.0)[:, None]
+        q = quaternion_from_axis_angle(np.column_stack([unit, values[:, 3] * scale]))
     else:
+        _check_angles(safe_norm(values) * scale, name, single)
         q = quaternion_from_rotation_vector(values * scale)
     return q[0] if single else q
 

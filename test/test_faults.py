@@ -199,9 +199,7 @@ def test_cut_bags_use_the_readable_prefix_or_refuse_in_one_line(command, cut_bag
 
 
 @pytest.mark.parametrize('command', [
-    'info', 'plot', pytest.param('replay', marks=pytest.mark.xfail(strict=True, reason=(
-        'bug: replay of a file cut before its first complete chunk says "nothing to replay: '
-        'no topic of an installed type" instead of that the file is truncated')))])
+    'info', 'plot', 'replay'])
 def test_refusals_of_cut_files_say_they_are_cut(command, cut_bags, command_results):
     refused = [command_results[(command, i)][2] for i in range(len(cut_bags))
                if command_results[(command, i)][0] == 2]

@@ -285,6 +285,9 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
     wait = _check_number('wait', wait, 0.0, False)
     remap = dict(remap or {})
     reader = BagReader(bag)
+    if reader.truncated and reader.message_count == 0:
+        raise BagError(f'{reader.path}: truncated before its first complete chunk: no '
+                       'message is readable (orient-traj info --reindex keeps what is)')
     chosen = list(reader.topics) if topics is None else list(dict.fromkeys(topics))
     unknown = [name for name in chosen + list(remap) if name not in reader.topics]
     if unknown:

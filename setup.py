@@ -6,15 +6,20 @@ from setuptools import find_packages, setup
 PACKAGE = 'orient_traj'
 
 # Every pin of the project lives here.  The core needs numpy alone; the rest is optional.
+# install_requires stays unpinned so that a ROS install's own numpy satisfies `colcon build`
+# (its console scripts check requirements); the extras, which the venv installs, pin it.
+NUMPY_PIN = 'numpy==2.4.6'
 EXTRAS = {
     'ros': [
+        NUMPY_PIN,
         'ros-jazzy-rclpy[fastrtps]==7.1.6',
         'ros-jazzy-common-interfaces==5.3.6',
         'mcap==1.6.0',
         'PyYAML==6.0.4',
     ],
-    'plot': ['matplotlib==3.11.2'],
+    'plot': [NUMPY_PIN, 'matplotlib==3.11.2'],
     'test': [
+        NUMPY_PIN,
         'pytest==9.2.0',
         'hypothesis==6.170.40',
         'scipy==1.17.1',
@@ -44,7 +49,7 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
     ],
     python_requires='>=3.10',
-    install_requires=['setuptools', 'numpy==2.4.6'],
+    install_requires=['setuptools', 'numpy>=1.24'],
     extras_require=EXTRAS,
     zip_safe=True,
     maintainer='orient_traj developers',

@@ -6,6 +6,7 @@
 #    process: messages received, and the replay's lateness p50/p99/max vs the recording.
 #     .venv/bin/python bench/record_replay.py [--rate 1000] [--duration 10] [--rounds 2]
 import argparse
+import contextlib
 import glob
 import os
 import shutil
@@ -26,8 +27,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 CLI = os.path.join(os.path.dirname(sys.executable), 'orient-traj')
 
 
-def node_run(rate, duration, record_dir):
-    """Stream one run from a fresh node process; return its figures and the node's log."""
+def node_run(rate, duration, record_dir, during=contextlib.nullcontext, depth=10):
+    """
+    Stream one run from a fresh node process; return its figures and the node's log.
+
+    ``during(process)`` gives a context manager entered around the streaming (e.g. a
+    load on the node); `depth` is the subscriptions' queue depth.
+
+    """
     ros_args = ['-p', f'rate:={rate}', '-p', f'duration:={duration}']
     if record_dir:
         ros_args += ['-p', f'record_dir:={record_dir}']
@@ -37,7 +44,8 @@ def node_run(rate, duration, record_dir):
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        figures = stream.stream_bench(node, executor, process, rate, duration)
+        with during(process):
+            figures = stream.stream_bench(node, executor, process, rate, duration, depth)
         # The run's end (and, recording, the bag's close) comes after its last sample.
         time.sleep(1.0)
     finally:

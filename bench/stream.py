@@ -50,8 +50,14 @@ def call(client, request, executor, timeout=10.0):
     return future.result()
 
 
-def stream_bench(node, executor, process, rate, duration):
-    """Stream one run and return the figures."""
+def stream_bench(node, executor, process, rate, duration, depth=10):
+    """
+    Stream one run and return the figures.
+
+    The subscriptions keep `depth` messages; ``stamps`` (per topic, as received) and
+    ``window_ns`` (first and last ~/pose arrival, monotonic) come with the figures.
+
+    """
     from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
     from std_srvs.srv import Trigger
     arrivals = {topic: [] for topic in TOPICS}
@@ -64,7 +70,7 @@ def stream_bench(node, executor, process, rate, duration):
             stamps[topic].append(sec * 10**9 + nanosec)
         return callback
 
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
     subscriptions = [
         node.create_subscription(msg_type, f'/orient_traj/{topic}', receiver(topic), qos,
                                  raw=True)
@@ -94,6 +100,8 @@ def stream_bench(node, executor, process, rate, duration):
         'p99_ms': float(np.percentile(intervals, 99)),
         'max_ms': float(intervals.max()),
         'cpu_pct': 100 * cpu,
+        'stamps': {t: np.array(stamps[t], dtype=np.int64) for t in TOPICS},
+        'window_ns': (int(pose[0]), int(pose[-1])),
     }
 
 

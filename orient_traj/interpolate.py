@@ -297,7 +297,8 @@ def slerp_samples(keys, s):
     keys = shortest_path(keys)
     s = np.asarray(s, dtype=float)
     if len(keys) == 2:
-        return _slerp_values(keys, np.zeros(len(s), np.intp), s)
+        # One segment: its angle is a scalar, not gathered per sample.
+        return _slerp_values(keys, 0, s)
     return _slerp_values(keys, *_segments(len(keys) - 1, s))
 
 

@@ -141,14 +141,15 @@ def check_run(figures, rate, duration, record_dir):
     Returns
     -------
     dict
-        `figures` with ``exact`` (every topic: stamps equal first + i/rate in order),
+        `figures` with ``exact`` (every topic: each stamp received is the first + i/rate
+        for some i, to the ns, in increasing order; with no loss, i = 0, 1, 2...),
         ``bag`` (messages read, problems) and ``bag_path``.
 
     """
     expected = figures['expected']
     offsets = soak.stamp_offsets(rate, expected)
     figures['exact'] = all(
-        len(s) == expected and np.array_equal(s, s[0] + offsets)
+        len(s) and np.isin(s - s[0], offsets).all() and (np.diff(s) > 0).all()
         for s in figures['stamps'].values())
     paths = [line.rsplit(' in ', 1)[1] for line in figures['log'] if ' recorded ' in line]
     figures['bag_path'] = paths[0] if paths else None

@@ -59,8 +59,6 @@ NODE_PARAMS = ('start', 'goal', 'waypoints', 'method', 'profile', 'duration', 'r
 CLI_OPTIONS = {'start': '--start', 'goal': '--goal', 'method': '--method',
                'profile': '--profile', 'samples': '--samples', 'duration': '--duration',
                'rate': '--rate', 'euler_seq': '--euler-seq', 'max_velocity': '--max-velocity'}
-RCLPY_TYPE_BUG = ('bug: a value of the wrong type at run time gets rclpy\'s "Wrong parameter '
-                  'type, expected ..." reason, which names neither the input nor the value')
 
 
 @dataclass
@@ -223,7 +221,7 @@ CASES = [
     parameter('word_rate', {'rate': 'fast'}, 'rate', POSITIVE, "'fast'",
               cli={'name': '--rate', 'rule': 'invalid float value'},
               launch={'rule': 'must be a double'},
-              set_parameters={'rule': 'must be a double', 'xfail': RCLPY_TYPE_BUG}),
+              set_parameters={'rule': 'must be a double'}),
     parameter('zero_duration', {'duration': 0.0}, 'duration', POSITIVE, '0'),
     parameter('negative_duration', {'duration': -1.0}, 'duration', POSITIVE, '-1',
               launch={'rule': RANGE}, set_parameters={'rule': RANGE}),
@@ -258,20 +256,19 @@ CASES = [
     parameter('waypoints_string', {'waypoints': 'rpy(0, 0, 1)'}, 'waypoints',
               'must be a list of orientations', "'rpy(0, 0, 1)'",
               launch={'rule': 'must be a list of strings'},
-              set_parameters={'rule': 'must be a list of strings', 'xfail': RCLPY_TYPE_BUG}),
+              set_parameters={'rule': 'must be a list of strings'}),
     parameter('waypoints_numbers', {'waypoints': [1, 2]}, 'waypoints[0]',
               'must be text or one \\(4,\\) quaternion', '1',
               launch={'name': 'waypoints', 'rule': 'must be a list of strings',
                       'shown': '[1, 2]'},
               set_parameters={'name': 'waypoints', 'rule': 'must be a list of strings',
-                              'shown': '[1, 2]', 'xfail': RCLPY_TYPE_BUG}),
+                              'shown': '[1, 2]'}),
     parameter('waypoints_number', {'waypoints': 5}, 'waypoints', 'must be a list', '5',
               launch={'rule': 'must be a list of strings'},
-              set_parameters={'rule': 'must be a list of strings', 'xfail': RCLPY_TYPE_BUG}),
+              set_parameters={'rule': 'must be a list of strings'}),
     parameter('waypoint_none', {'waypoints': [None]}, 'waypoints[0]',
               'must be text or one \\(4,\\) quaternion', 'None', only=('lib',)),
-    parameter('word_flag', {'autostart': 'maybe'}, 'autostart', 'must be a bool', "'maybe'",
-              set_parameters={'xfail': RCLPY_TYPE_BUG}),
+    parameter('word_flag', {'autostart': 'maybe'}, 'autostart', 'must be a bool', "'maybe'"),
 ]
 BOMBS = {'bomb_samples', 'bomb_rate', 'bomb_waypoints'}
 
@@ -507,8 +504,6 @@ def test_launch_parameters_refuse(case, launch_results):
     assert 'invalid parameters' in line
 
 
-@pytest.mark.xfail(strict=True, reason='bug: rcl prints its own "Failed to parse global '
-                   'arguments" line before the node\'s, and an empty value says "error not set"')
 def test_launch_overrides_yaml_cannot_read_are_one_line():
     results = run_all([(NODE, '--ros-args', '-p', 'start:=quaternion: [0, 0, 0, 1]'),
                        (NODE, '--ros-args', '-p', 'goal:=')])
@@ -525,9 +520,6 @@ PARAMS_FILES = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason='bug: a params file whose goal is the mapping '
-                   '{quaternion: [...]} starts the node with the default goal (goal.quaternion '
-                   "is ignored); an invalid one prints rcl's extra line")
 @pytest.mark.parametrize('form', sorted(PARAMS_FILES))
 def test_params_file_kind_list_mistakes_are_refused_in_one_line(form, tmp_path):
     params_file = tmp_path / 'params.yaml'
@@ -694,8 +686,6 @@ def test_plan_service_refuses_with_an_empty_path(running, label, end, quaternion
     running.streams_correctly()
 
 
-@pytest.mark.xfail(strict=True, reason='bug: ~/plan takes a NaN or inf position as given and '
-                   'answers a Path of non-finite positions, with nothing in the log')
 @pytest.mark.parametrize('end, position', [('start', (math.nan, 0.0, 0.0)),
                                            ('goal', (0.0, math.inf, 0.0))], ids=['nan', 'inf'])
 def test_plan_service_refuses_non_finite_positions(running, end, position):

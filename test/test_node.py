@@ -9,7 +9,8 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.ros import messages, params
-from orient_traj.ros.node import LATCHED_QOS, OrientTrajNode, Schedule
+from orient_traj.ros.node import LATCHED_QOS, OrientTrajNode, RunError, Schedule, StartupError
+from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import ParameterType
 import rclpy
@@ -74,12 +75,10 @@ class Harness:
         self.latched = {'path': [], 'markers': []}
         self.subscribe_latched()
         # The node spins as main() spins it; the client on its own, as another process would.
-        self.executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
-        self.executors[0].add_node(self.node)
-        self.executors[1].add_node(self.client)
-        self.threads = [threading.Thread(target=e.spin, daemon=True) for e in self.executors]
-        for thread in self.threads:
-            thread.start()
+        executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
+        executors[0].add_node(self.node)
+        executors[1].add_node(self.client)
+        self.spinners = [Spinner(e) for e in executors]
         self.wait(lambda: all(s.get_publisher_count() for s in self.subscriptions),
                   'discovery')
 
@@ -149,12 +148,11 @@ class Harness:
         return count
 
     def close(self):
-        for executor in self.executors:
-            executor.shutdown()
+        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+        for spinner in self.spinners:
+            spinner.stop()
         self.node.destroy_node()
         self.client.destroy_node()
-        for thread in self.threads:
-            thread.join(timeout=5)
 
 
 @pytest.fixture
@@ -237,7 +235,9 @@ def test_integers_and_empty_lists_take_the_declared_type(harness):
 BAD_PARAMETERS = [
     ([('rate', -5.0)], 'rate'),
     ([('rate', 0.0)], 'rate'),
-    ([('rate', 'fast')], 'type'),
+    ([('rate', 'fast')], "rate: must be a double (e.g. 3.0): 'fast'"),
+    ([('duration', 1.0), ('autostart', 'yes')], "autostart: must be a bool (true/false): 'yes'"),
+    ([('rate', -5.0)], 'rate: must be within [0, 10000]: -5.0'),
     ([('duration', float('nan'))], 'duration'),
     ([('goal', 'foo(1)')], 'goal'),
     ([('start', 'quaternion(0, 0, 0, 0)')], 'start'),
@@ -264,6 +264,39 @@ def test_bad_parameters_are_refused_atomically_and_the_node_keeps_streaming(harn
         assert h.node.values() == before, changes
     run = h.run_once(11)
     check_run(h, run, before, 11)
+
+
+def test_refused_types_leave_the_descriptors_static_and_typed(harness):
+    h = harness(duration=0.1, rate=100.0)
+    for name, value in (('rate', 'fast'), ('waypoints', 'rpy(0, 0, 1)'), ('autostart', 2.0)):
+        assert not h.node.set_parameters([Parameter(name, value=value)])[0].successful
+    described = dict(zip(('rate', 'waypoints', 'autostart'),
+                         h.node.describe_parameters(['rate', 'waypoints', 'autostart'])))
+    assert described['rate'].type == ParameterType.PARAMETER_DOUBLE
+    assert described['rate'].floating_point_range[0].to_value == params.MAX_RATE
+    assert described['waypoints'].type == ParameterType.PARAMETER_STRING_ARRAY
+    assert described['autostart'].type == ParameterType.PARAMETER_BOOL
+    # rclpy's own check still stands behind ours, for a name rclpy declared itself.
+    assert not h.node.set_parameters([Parameter('use_sim_time', value='no')])[0].successful
+
+
+@pytest.mark.parametrize('name, value, said', [
+    ('spead', 5.0, 'spead: is not a parameter of orient_traj (its parameters: start, goal, '),
+    ('goal.quaternion', [0, 0, 0, 1], 'goal.quaternion: is not a parameter of orient_traj '
+     '(orientation text is one string in the call form: goal: quaternion(0, 0, 0, 1)): '
+     '[0, 0, 0, 1]'),
+])
+def test_unknown_overrides_are_refused_at_launch(name, value, said):
+    with pytest.raises(StartupError) as refused:
+        OrientTrajNode(parameter_overrides=[Parameter(name, value=value)])
+    assert str(refused.value).startswith('invalid parameters: ' + said), str(refused.value)
+
+
+def test_a_destroyed_node_starts_no_run():
+    node = OrientTrajNode(parameter_overrides=[Parameter('duration', value=0.1)])
+    node.destroy_node()
+    with pytest.raises(RunError, match='shutting down'):
+        node.start_run()
 
 
 def test_the_paper_matrix_is_projected_with_orthonormalize_and_it_is_logged(harness, capfd):
@@ -491,6 +524,31 @@ def test_bad_plan_requests_get_an_empty_path_and_a_logged_reason(harness, capfd)
     for line, (end, _) in zip(logged, BAD_REQUESTS):
         assert f'~/plan refused: {end}' in line, line
     check_run(h, h.run_once(11), {'duration': 0.1, 'rate': 100.0}, 11)
+
+
+BAD_POSITIONS = [
+    ('start', (float('nan'), 0.0, 0.0), None, 'start: position must be finite: (nan, 0, 0)'),
+    ('goal', (0.0, float('-inf'), 0.0), None, 'goal: position must be finite: (0, -inf, 0)'),
+    ('goal', (1e308, 0.0, 0.0), (-1e308, 0.0, 0.0), 'goal: position must be a finite distance '
+     'from the start: (1e+308, 0, 0) from (-1e+308, 0, 0)'),
+]
+
+
+def test_plan_refuses_positions_it_cannot_interpolate(harness, capfd):
+    h = harness(duration=0.1, rate=100.0)
+    for end, position, start, said in BAD_POSITIONS:
+        request = parameter_request()
+        for pose, given in ((getattr(request, end).pose, position),
+                            (request.start.pose, start)):
+            if given is not None:
+                pose.orientation.w = 1.0
+                pose.position.x, pose.position.y, pose.position.z = given
+        assert h.call(GetPlan, 'plan', request).plan.poses == []
+    time.sleep(0.1)
+    err = capfd.readouterr().err
+    logged = [line.split(': ', 1)[1] for line in err.splitlines() if '~/plan refused' in line]
+    assert logged == ['~/plan refused: ' + said for *_, said in BAD_POSITIONS], err
+    assert 'RuntimeWarning' not in err
 
 
 # -- the parts --------------------------------------------------------------------------

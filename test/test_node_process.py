@@ -4,13 +4,13 @@ import pathlib
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
+from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
@@ -35,13 +35,12 @@ def client():
     node = rclpy.create_node('test_process_client')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+    spinner = Spinner(executor)
     yield node
-    executor.shutdown()
+    # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+    spinner.stop()
     node.destroy_node()
     rclpy.try_shutdown()
-    thread.join(timeout=5)
 
 
 def wait(condition, what, timeout=20.0):

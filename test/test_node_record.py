@@ -8,7 +8,6 @@ import pathlib
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
@@ -20,6 +19,7 @@ from mcap_ros2.reader import read_ros2_messages
 from nav_msgs.msg import Path
 import orient_traj as ot
 from orient_traj.ros.node import OrientTrajNode
+from orient_traj.ros.spinning import Spinner
 import pytest
 import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
@@ -68,10 +68,9 @@ class Listener:
                 msg_type, f'/orient_traj/{topic}', self.raw[topic].append,
                 LATCHED if topic in ('path', 'markers') else DEEP, raw=True)
             for topic, msg_type in TYPES.items()]
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(self.node)
+        self.spinner = Spinner(executor)
 
     def wait_for_publishers(self):
         wait(lambda: all(s.get_publisher_count() for s in self.subscriptions), 'discovery')
@@ -80,8 +79,8 @@ class Listener:
         return {topic: [padded(data) for data in raw] for topic, raw in self.raw.items()}
 
     def close(self):
-        self.executor.shutdown()
-        self.thread.join(timeout=5)
+        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+        self.spinner.stop()
         self.node.destroy_node()
 
 
@@ -98,10 +97,9 @@ class InProcess:
     def __init__(self, **overrides):
         self.node = OrientTrajNode(parameter_overrides=[
             Parameter(name, value=value) for name, value in overrides.items()])
-        self.executor = MultiThreadedExecutor(num_threads=3)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(self.node)
+        self.spinner = Spinner(executor)
 
     def run_to_end(self, samples):
         """Start a run and wait until its streaming thread has ended (and closed its bag)."""
@@ -111,8 +109,7 @@ class InProcess:
         assert run.published == samples and run.end == 'completed'
 
     def close(self):
-        self.executor.shutdown()
-        self.thread.join(timeout=5)
+        self.spinner.stop()
         self.node.destroy_node()
 
 

@@ -2,6 +2,7 @@
 from fractions import Fraction
 import os
 import sys
+import tempfile
 import threading
 
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
@@ -11,7 +12,8 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.writer import Recorder
-from orient_traj.ros import messages, params
+from orient_traj.errors import fail
+from orient_traj.ros import arguments, messages, params, spinning
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -21,6 +23,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -138,6 +141,8 @@ class OrientTrajNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
+        self._control = threading.Lock()
+        self._closing = False
         self._declare_parameters()
         try:
             _, notes = params.plan(self.values())
@@ -152,7 +157,6 @@ class OrientTrajNode(Node):
             for topic, msg_type, qos in TOPICS}
         self._topic_names = {topic: publisher.topic_name
                              for topic, publisher in self._publishers_by_topic.items()}
-        self._control = threading.Lock()
         self._run = None
         # The bag of the latest run; the streaming thread that writes to it is joined before
         # it is replaced, and writing to a closed one does nothing.
@@ -189,15 +193,17 @@ class OrientTrajNode(Node):
         # (-p rate:=50) or an empty list, whose type ROS cannot infer, is accepted, and any
         # other mismatch becomes one line instead of an exception.
         overrides = self._parameter_overrides
+        # ROS ignores overrides nobody declares: a misspelt name, or goal.quaternion from an
+        # unquoted `goal: {quaternion: [...]}`, would silently run the default instead.
+        for name in sorted(overrides):
+            if name not in params.SPECS and not self.has_parameter(name):
+                raise StartupError(
+                    'invalid parameters: ' + params.unknown_rule(name, overrides[name].value))
         for name in params.NAMES:
             value = params.default(name)
             if name in overrides:
-                given = params.coerce(overrides[name])
-                if given.type_ != value.type_:
-                    raise StartupError(
-                        'invalid parameters: ' + params.type_rule(name, given.value))
-                value = given
-                reason = params.range_rule(name, value.value)
+                value = params.coerce(overrides[name])
+                reason = params.refusal(value)
                 if reason:
                     raise StartupError('invalid parameters: ' + reason)
             self.declare_parameter(name, value.type_, params.descriptor(name),
@@ -205,6 +211,33 @@ class OrientTrajNode(Node):
             result = self.set_parameters([value])[0]
             if not result.successful:
                 raise StartupError(f'invalid parameters: {name}: {result.reason}')
+
+    def set_parameters(self, parameter_list):
+        """
+        Set parameters one at a time, as `rclpy.node.Node.set_parameters` does.
+
+        Each goes through `set_parameters_atomically`, so that a value of the wrong type or
+        out of range is refused in our words.
+
+        """
+        return [self.set_parameters_atomically([parameter]) for parameter in parameter_list]
+
+    def set_parameters_atomically(self, parameter_list):
+        """
+        Set parameters all or none, as `rclpy.node.Node.set_parameters_atomically` does.
+
+        The parameter services call this too. A value of the wrong type or out of its
+        descriptor's range is refused here with `params.refusal` (the name, the rule, the
+        value), before rclpy's own check, whose reason names neither; the descriptors keep
+        their static types and ranges for ``ros2 param describe``.
+
+        """
+        for parameter in parameter_list:
+            if isinstance(parameter, Parameter):
+                reason = params.refusal(params.coerce(parameter))
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+        return super().set_parameters_atomically(parameter_list)
 
     def values(self):
         """Return the current value of every orient_traj parameter, by name."""
@@ -265,6 +298,8 @@ class OrientTrajNode(Node):
         if self._clock_missing():
             raise RunError('use_sim_time is true but no /clock has arrived yet')
         with self._control:
+            if self._closing:
+                raise RunError('the node is shutting down')
             values = self.values()
             traj, _ = params.plan(values)  # its notes were logged when the values were set
             frame_id = values['frame_id']
@@ -333,7 +368,10 @@ class OrientTrajNode(Node):
             run.wake.set()
         if self._waiting_for_clock and not self._clock_missing():
             self._waiting_for_clock = False
-            self.start_run()
+            try:
+                self.start_run()
+            except (ot.OrientationError, RunError) as err:
+                self.get_logger().error(f'autostart refused: {err}')
 
     def _run_logger(self):
         # After shutdown the node's logger can no longer reach /rosout; say it on the console.
@@ -397,10 +435,17 @@ class OrientTrajNode(Node):
                 run.wake.wait(timeout)
 
     def destroy_node(self):
-        """End the run in progress, then destroy the node."""
-        with self._control:
-            self._end_run('shut down')
+        """
+        End the run in progress, then destroy the node.
+
+        No executor may spin the node any more (see `spinning`); a clock jump or a call of
+        `start_run` from another thread meanwhile starts no new run.
+
+        """
         self._jump_handle.unregister()
+        with self._control:
+            self._closing = True
+            self._end_run('shut down')
         super().destroy_node()
 
     # -- services ---------------------------------------------------------------------
@@ -442,21 +487,33 @@ class OrientTrajNode(Node):
             ends.append((given, np.array([position.x, position.y, position.z]))
                         if given.any() else (None, None))
         try:
+            for name, (_, position) in zip(('start', 'goal'), ends):
+                if position is not None and not np.isfinite(position).all():
+                    fail(name, 'position must be finite', _triple(position))
             traj, notes = params.plan(values, start=ends[0][0], goal=ends[1][0])
+            positions = traj.positions
+            if ends[0][0] is not None or ends[1][0] is not None:
+                first = positions[0] if ends[0][1] is None else ends[0][1]
+                last = positions[-1] if ends[1][1] is None else ends[1][1]
+                with np.errstate(over='ignore'):
+                    step = last - first
+                if not np.isfinite(step).all():
+                    fail('goal', 'position must be a finite distance from the start',
+                         f'{_triple(last)} from {_triple(first)}')
+                share = traj.t / traj.t[-1] if traj.t[-1] > 0 else np.zeros_like(traj.t)
+                positions = first + np.outer(share, step)
         except ot.OrientationError as err:
             self.get_logger().error(f'~/plan refused: {err}')
             response.plan = Path(header=Header(stamp=messages.stamp(now_ns), frame_id=frame_id))
             return response
         self._note(notes)
-        positions = traj.positions
-        if ends[0][0] is not None or ends[1][0] is not None:
-            first = positions[0] if ends[0][1] is None else ends[0][1]
-            last = positions[-1] if ends[1][1] is None else ends[1][1]
-            share = traj.t / traj.t[-1] if traj.t[-1] > 0 else np.zeros_like(traj.t)
-            positions = first + np.outer(share, last - first)
         stamps = Schedule(now_ns, values['rate']).stamp(np.arange(len(traj.t), dtype=np.int64))
         response.plan = messages.path(frame_id, now_ns, stamps, positions, traj.quaternions)
         return response
+
+
+def _triple(position):
+    return '(' + ', '.join(f'{x:g}' for x in position) + ')'
 
 
 def main(args=None):
@@ -469,13 +526,18 @@ def main(args=None):
         Command-line arguments (``--ros-args ...``); default `sys.argv`.
 
     """
+    argv = sys.argv if args is None else args
     try:
-        rclpy.init(args=args)
+        arguments.check(argv)
+        _init(argv)
+    except ot.OrientationError as err:
+        print(f'orient_traj_node: {err}', file=sys.stderr)
+        return 2
     except RCLError as err:
-        # A malformed -p or an unreadable --params-file: rcl's message, without its trace.
+        # What arguments.check does not foresee: rcl's message, without its trace.
         print(f'orient_traj_node: {str(err).split(", at ")[0]}', file=sys.stderr)
         return 2
-    node = None
+    node = executor = None
     status = 0
     try:
         node = OrientTrajNode()
@@ -488,7 +550,35 @@ def main(args=None):
         rclpy.logging.get_logger(NODE_NAME).error(str(err))
         status = 2
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if executor is not None:
+                # Callbacks still running in the executor's pool must end before the node.
+                spinning.settle(executor)
+            if node is not None:
+                node.destroy_node()
+        except RuntimeError as err:
+            # Destroying the node under a running callback could crash the process, which
+            # is ending anyway.
+            rclpy.logging.get_logger(NODE_NAME).warning(f'node left as it is: {err}')
+        finally:
+            rclpy.try_shutdown()
     return status
+
+
+def _init(argv):
+    """Call `rclpy.init` with stderr held: rcl prints a line of its own before it fails."""
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        rclpy.init(args=argv)
+        return
+    with tempfile.TemporaryFile() as said:
+        os.dup2(said.fileno(), 2)
+        try:
+            rclpy.init(args=argv)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        said.seek(0)
+        os.write(2, said.read())

@@ -1,4 +1,5 @@
 """The node's parameters: declarations, descriptors, and the plan they describe."""
+import array
 import math
 import threading
 import warnings
@@ -67,6 +68,7 @@ SPECS = {
 }
 
 NAMES = tuple(SPECS)
+ORIENTATIONS = ('start', 'goal')
 _TYPE_WORDS = {_STRING: 'a string', _DOUBLE: 'a double (e.g. 3.0)', _BOOL: 'a bool (true/false)',
                _STRINGS: 'a list of strings'}
 
@@ -102,6 +104,8 @@ def type_rule(name, value):
         ``name: must be <type>: <value>``.
 
     """
+    if isinstance(value, (array.array, tuple)):
+        value = list(value)
     return f'{name}: must be {_TYPE_WORDS[SPECS[name][1]]}: {value!r}'
 
 
@@ -111,6 +115,61 @@ def range_rule(name, value):
     if floats and not floats[0].from_value <= value <= floats[0].to_value:
         return (f'{name}: must be within [{floats[0].from_value:g}, {floats[0].to_value:g}]: '
                 f'{value!r}')
+    return None
+
+
+def unknown_rule(name, value):
+    """
+    Return the one-line reason an override of a parameter the node does not have is refused.
+
+    Parameters
+    ----------
+    name : str
+        The override's name, e.g. ``goal.quaternion`` (what YAML makes of an unquoted
+        ``goal: {quaternion: [...]}``).
+    value : object
+        Its value.
+
+    Returns
+    -------
+    str
+        ``name: is not a parameter of orient_traj (...): value``.
+
+    """
+    if isinstance(value, (array.array, tuple)):
+        value = list(value)
+    head, _, kind = name.partition('.')
+    if head in ORIENTATIONS and kind:
+        values = ', '.join(map(str, value)) if isinstance(value, list) else '...'
+        hint = f'orientation text is one string in the call form: {head}: {kind}({values})'
+    else:
+        hint = 'its parameters: ' + ', '.join(NAMES)
+    return f'{name}: is not a parameter of orient_traj ({hint}): {value!r}'
+
+
+def refusal(parameter):
+    """
+    Return why `parameter` cannot be set, in our words, or ``None`` if rclpy may try.
+
+    Parameters
+    ----------
+    parameter : rclpy.parameter.Parameter
+        A parameter of `NAMES` as `coerce` left it; other names are rclpy's to judge.
+
+    Returns
+    -------
+    str or None
+        `type_rule` for a value of the wrong type, `range_rule` for a number outside the
+        descriptor's range.
+
+    """
+    spec = SPECS.get(parameter.name)
+    if spec is None:
+        return None
+    if parameter.type_.value != spec[1]:
+        return type_rule(parameter.name, parameter.value)
+    if spec[1] == _DOUBLE:
+        return range_rule(parameter.name, parameter.value)
     return None
 
 

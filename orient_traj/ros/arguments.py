@@ -1,0 +1,254 @@
+"""Launch arguments read as rcl will read them, so that what it cannot read is one line of ours."""
+import math
+import re
+
+from orient_traj.errors import fail
+import yaml
+
+# Flags of a --ros-args section whose value is the next argument.
+_PARAM_FLAGS = ('-p', '--param')
+_FILE_FLAG = '--params-file'
+_OTHER_VALUED = ('-r', '--remap', '-e', '--enclave', '--log-level', '--log-config-file',
+                 '--log-file-name')
+_PARAMS_KEY = 'ros__parameters'
+CALL_FORM = 'orientation text is written in the call form, e.g. quaternion(0, 0, 0, 1)'
+ONE_TYPE = ('every item must be of one type (rcl reads 1 as an integer, 1.0 as a double, '
+            'true as a bool, anything else as a string)')
+# rcl's own reading of a plain scalar (rcl_yaml_param_parser get_value): these words are
+# bools, then what strtol (base 0) reads whole is an integer, then what strtod reads whole.
+_BOOLS = frozenset('y Y yes Yes YES true True TRUE on On ON '
+                   'n N no No NO false False FALSE off Off OFF'.split())
+_INTEGER = re.compile(r'[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
+_SPECIAL_DOUBLE = re.compile(r'[+-]?\.(inf|Inf|INF)|\.(nan|NaN|NAN)')
+
+
+def check(argv):
+    """
+    Refuse what rcl could not read in the ``-p`` overrides and ``--params-file`` files.
+
+    rcl prints a line of its own before it fails and words some mistakes vaguely (an empty
+    ``-p goal:=`` is "error not set"); this reads the same arguments first, with the rules
+    of rcl's YAML parser, and says what is wrong in one line.
+
+    Parameters
+    ----------
+    argv : list of str
+        The command line, program name first, as `rclpy.init` takes it.
+
+    Raises
+    ------
+    orient_traj.OrientationError
+        Naming the parameter (or the file and line), the rule and the value.
+
+    """
+    for flag, value in _ros_arguments(argv):
+        if flag == _FILE_FLAG:
+            check_params_file(value)
+        else:
+            check_override(value)
+
+
+def _ros_arguments(argv):
+    """Yield (flag, value) of every -p and --params-file inside argv's --ros-args sections."""
+    inside = False
+    args = iter(argv[1:])
+    for arg in args:
+        if arg == '--ros-args':
+            inside = True
+        elif arg == '--':
+            inside = False
+        elif inside and arg in _PARAM_FLAGS + (_FILE_FLAG,):
+            value = next(args, None)
+            if value is None:
+                fail(arg, 'must be followed by '
+                     + ('a file' if arg == _FILE_FLAG else 'name:=value'), 'nothing')
+            yield arg, value
+        elif inside and arg in _OTHER_VALUED:
+            next(args, None)
+
+
+def check_override(rule):
+    """
+    Refuse a ``-p [node:]name:=value`` override rcl could not read.
+
+    Parameters
+    ----------
+    rule : str
+        The argument after ``-p``.
+
+    Raises
+    ------
+    orient_traj.OrientationError
+        Naming the parameter, the rule and the value.
+
+    """
+    name, assign, text = rule.partition(':=')
+    if not assign:
+        fail('-p', 'must be followed by name:=value', repr(rule))
+    documents = _compose(text, name, by_line=False)
+    _check_value(name, documents[0] if documents else None, text)
+
+
+def check_params_file(path):
+    """
+    Refuse a ``--params-file`` that rcl could not read.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    Raises
+    ------
+    orient_traj.OrientationError
+        Naming the file, the line and the parameter, the rule and the value.
+
+    """
+    where = f'params file {path}'
+    try:
+        with open(path, encoding='utf-8') as file:
+            text = file.read()
+    except (OSError, UnicodeDecodeError) as err:
+        fail(where, 'must be a readable YAML file', str(err))
+    for root in _compose(text, where, by_line=True):
+        if isinstance(root, yaml.MappingNode):
+            _check_nodes(root, where, text)
+        elif isinstance(root, yaml.SequenceNode) or _empty(root):
+            fail(f'{where}, line {root.start_mark.line + 1}',
+                 f'must map node names to {_PARAMS_KEY}', repr(_shown(root, text)))
+
+
+def _compose(text, name, *, by_line):
+    """Return the YAML documents of `text`, refusing what rcl's event parser would not take."""
+    lines = text.splitlines()
+
+    def at(mark):
+        return name if mark is None or not by_line else f'{name}, line {mark.line + 1}'
+
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                fail(at(event.start_mark), 'rcl does not read YAML aliases',
+                     repr('*' + event.anchor))
+        return list(yaml.compose_all(text, Loader=yaml.SafeLoader))
+    except yaml.MarkedYAMLError as err:
+        problem = err.problem or str(err).splitlines()[0]
+        if 'mapping values' in problem:
+            problem += '; ' + CALL_FORM
+        # At the end of the text (an unclosed quote) the line where it began says more.
+        mark = err.problem_mark
+        if mark is None or mark.line >= len(lines):
+            mark = err.context_mark
+        shown = lines[mark.line].strip() if mark is not None and mark.line < len(lines) else text
+        fail(at(mark), f'YAML cannot read it ({problem})', repr(shown))
+    except yaml.YAMLError as err:
+        fail(name, 'YAML cannot read it', str(err).splitlines()[0])
+
+
+def _check_nodes(mapping, where, text):
+    """Check the node-name levels of a params file down to each ``ros__parameters``."""
+    for key, value in mapping.value:
+        line = f'{where}, line {key.start_mark.line + 1}'
+        _check_key(key, line, text)
+        if key.value == _PARAMS_KEY:
+            if not isinstance(value, yaml.MappingNode):
+                fail(f'{line}: {_PARAMS_KEY}', 'must map parameter names to values',
+                     repr(_shown(value, text)))
+            _check_parameters(value, '', where, text)
+        elif isinstance(value, yaml.MappingNode):
+            _check_nodes(value, where, text)
+        else:
+            fail(f'{line}: {key.value}', f'must be a node name holding {_PARAMS_KEY}',
+                 repr(_shown(value, text)))
+
+
+def _check_parameters(mapping, prefix, where, text):
+    """Check the parameters of one node; nested mappings are dotted names, as rcl makes them."""
+    for key, value in mapping.value:
+        line = f'{where}, line {key.start_mark.line + 1}'
+        _check_key(key, line, text)
+        name = prefix + key.value
+        if isinstance(value, yaml.MappingNode):
+            _check_parameters(value, name + '.', where, text)
+        else:
+            _check_value(f'{line}: {name}', value, _shown(value, text))
+
+
+def _check_key(key, line, text):
+    if not isinstance(key, yaml.ScalarNode):
+        fail(line, 'a key must be a name', repr(_shown(key, text)))
+
+
+def _check_value(name, node, shown):
+    """Refuse a parameter value rcl would not read: nothing, a mapping, a list of mixed types."""
+    # rcl reads an override of blanks or a comment as unset, but nothing at all as an error.
+    if node is None:
+        if not shown:
+            fail(name, 'must have a value', repr(shown))
+        return
+    if _empty(node):
+        fail(name, 'must have a value', repr(shown))
+    if isinstance(node, yaml.MappingNode):
+        fail(name, f'must be one value or a [list], not a YAML mapping ({CALL_FORM})',
+             repr(shown))
+    if isinstance(node, yaml.ScalarNode):
+        return
+    kinds = set()
+    for item in _items(node):
+        if isinstance(item, yaml.MappingNode):
+            fail(name, f'must be a list of values, not of YAML mappings ({CALL_FORM})',
+                 repr(shown))
+        if _empty(item):
+            fail(name, 'every item must have a value', repr(shown))
+        kinds.add(_kind(item))
+    if len(kinds) > 1:
+        split = any('(' in item.value and ')' not in item.value for item in _items(node))
+        fail(name, ONE_TYPE + ('; a comma in [..] splits an unquoted orientation: quote each one'
+                               if split else ''), repr(shown))
+
+
+def _items(sequence):
+    # rcl reads a list of lists as one flat list.
+    for item in sequence.value:
+        if isinstance(item, yaml.SequenceNode):
+            yield from _items(item)
+        else:
+            yield item
+
+
+def _empty(node):
+    return isinstance(node, yaml.ScalarNode) and node.style is None and node.value == ''
+
+
+def _shown(node, text):
+    """Return how `node` is written, on one line."""
+    source = text[node.start_mark.index:node.end_mark.index].strip()
+    if '\n' not in source:
+        return source
+    if isinstance(node, yaml.SequenceNode):
+        return '[' + ', '.join(_shown(item, text) for item in node.value) + ']'
+    return node.value if isinstance(node, yaml.ScalarNode) else source.splitlines()[0]
+
+
+def _kind(scalar):
+    """Return the type rcl gives a scalar: bool, integer, double or string."""
+    text = scalar.value
+    if scalar.style in ("'", '"'):
+        return 'string'
+    if text in _BOOLS:
+        return 'bool'
+    if _INTEGER.fullmatch(text):
+        digits = text.lstrip('+-')
+        base = 16 if digits[1:2] in ('x', 'X') else 8 if digits.startswith('0') else 10
+        if -2**63 <= int(text, base) < 2**63:
+            return 'integer'
+    if _SPECIAL_DOUBLE.fullmatch(text):
+        return 'double'
+    try:
+        value = float(text)
+    except ValueError:
+        return 'string'
+    # strtod stops at an underscore, and refuses (ERANGE) what overflows.
+    if '_' in text or (math.isinf(value) and 'inf' not in text.lower()):
+        return 'string'
+    return 'double'

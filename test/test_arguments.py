@@ -131,3 +131,14 @@ def test_only_ros_arguments_are_read():
         '--params-file: must be followed by a file: nothing'
     assert ours(['node', '--ros-args', '--params-file', '/nonexistent/p.yaml']).startswith(
         'params file /nonexistent/p.yaml: must be a readable YAML file: [Errno 2]')
+
+
+def test_names_only_in_sections_for_every_node_are_told_apart(tmp_path):
+    path = tmp_path / 'params.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n    robot_radius: 0.3\n'
+                    '    arm:\n      reach: 1.0\n    empty: {}\n'
+                    '/ns/*:\n  ros__parameters:\n    speed: 1.0\n'
+                    'orient_traj:\n  ros__parameters:\n    robot_radius: 0.3\n')
+    argv = ['orient_traj_node', '--ros-args', '--params-file', str(path), '-p',
+            'orient_traj:speed:=2.0']
+    assert arguments.check(argv) == {'use_sim_time', 'arm.reach', 'empty'}

@@ -292,6 +292,18 @@ def test_unknown_overrides_are_refused_at_launch(name, value, said):
     assert str(refused.value).startswith('invalid parameters: ' + said), str(refused.value)
 
 
+def test_unknown_names_shared_with_every_node_are_logged_not_refused(capfd):
+    node = OrientTrajNode(shared={'robot_radius', 'goal.quaternion'}, parameter_overrides=[
+        Parameter('robot_radius', value=0.3)])
+    node.destroy_node()
+    assert 'ignored (from a section for every node): robot_radius: is not a parameter of ' \
+        'orient_traj' in capfd.readouterr().err
+    # A mistyped orientation is refused wherever it comes from: it would run the default.
+    with pytest.raises(StartupError, match='goal.quaternion: is not a parameter'):
+        OrientTrajNode(shared={'goal.quaternion'}, parameter_overrides=[
+            Parameter('goal.quaternion', value=[0, 0, 0, 1])])
+
+
 def test_a_destroyed_node_starts_no_run():
     node = OrientTrajNode(parameter_overrides=[Parameter('duration', value=0.1)])
     node.destroy_node()

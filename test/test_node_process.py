@@ -50,13 +50,19 @@ def wait(condition, what, timeout=20.0):
         time.sleep(0.02)
 
 
-def call(client, srv_type, name, request):
+def call(client, srv_type, name, request, tries=1):
+    """Call a service of the node; `tries` > 1 only where asking twice changes nothing."""
     service = client.create_client(srv_type, f'/orient_traj/{name}')
     try:
         wait(service.service_is_ready, name)
-        future = service.call_async(request)
-        wait(future.done, f'the answer of {name}')
-        return future.result()
+        for _ in range(tries):
+            future = service.call_async(request)
+            deadline = time.monotonic() + 20.0 / tries
+            while not future.done() and time.monotonic() < deadline:
+                time.sleep(0.02)
+            if future.done():
+                return future.result()
+        raise AssertionError(f'timed out waiting for the answer of {name}')
     finally:
         client.destroy_client(service)
 
@@ -109,7 +115,10 @@ def same_rotation(q, r):
 
 
 def get_parameters(client, names):
-    answer = call(client, GetParameters, 'get_parameters', GetParameters.Request(names=names))
+    # The first request to a new process can be lost (ready as soon as the request is matched,
+    # not yet the answer), and asking again changes nothing.
+    answer = call(client, GetParameters, 'get_parameters', GetParameters.Request(names=names),
+                  tries=4)
     return dict(zip(names, (parameter_value_to_python(v) for v in answer.values)))
 
 
@@ -195,6 +204,18 @@ def test_params_file_loads_the_paper_scenario(client):
         interrupt(process)
 
 
+def test_a_section_for_every_node_may_hold_other_nodes_parameters(client, tmp_path):
+    params_file = tmp_path / 'params.yaml'
+    params_file.write_text('/**:\n  ros__parameters:\n    robot_radius: 0.3\n'
+                           'orient_traj:\n  ros__parameters:\n    rate: 50.0\n')
+    process = launch('--params-file', str(params_file))
+    try:
+        assert get_parameters(client, ['rate']) == {'rate': 50.0}
+    finally:
+        log = interrupt(process)
+    assert 'ignored (from a section for every node): robot_radius: is not a parameter' in log
+
+
 def test_sigint_while_streaming_exits_cleanly(client):
     process = launch('-p', 'autostart:=true', '-p', 'mode:=pingpong', '-p', 'rate:=500.0',
                      '-p', 'duration:=0.5')
@@ -213,6 +234,8 @@ def test_sigint_while_streaming_exits_cleanly(client):
     (['-p', 'mode:=forever'], 'mode'),
     (['-p', 'waypoints:=["rpy(0, 0, 1)", "axis_angle(0, 0, 0, 1)"]'], 'waypoints[1]'),
     (['--params-file', '/nonexistent/orient_traj.yaml'], 'params file'),
+    (['-p', 'spead:=5.0'], 'spead: is not a parameter of orient_traj'),
+    (['-p', 'goal:='], "goal: must have a value: ''"),
 ])
 def test_a_bad_launch_is_one_error_line_and_exit_2(ros_args, named):
     process = launch(*ros_args)

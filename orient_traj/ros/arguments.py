@@ -35,17 +35,26 @@ def check(argv):
     argv : list of str
         The command line, program name first, as `rclpy.init` takes it.
 
+    Returns
+    -------
+    frozenset of str
+        The parameter names given only in params-file sections for every node (a node path
+        with a wildcard, e.g. ``/**``), where names for other nodes are to be expected.
+
     Raises
     ------
     orient_traj.OrientationError
         Naming the parameter (or the file and line), the rule and the value.
 
     """
+    shared, own = set(), set()
     for flag, value in _ros_arguments(argv):
         if flag == _FILE_FLAG:
-            check_params_file(value)
+            for name, wildcard in check_params_file(value):
+                (shared if wildcard else own).add(name)
         else:
-            check_override(value)
+            own.add(check_override(value).rpartition(':')[2])
+    return frozenset(shared - own)
 
 
 def _ros_arguments(argv):
@@ -76,6 +85,11 @@ def check_override(rule):
     rule : str
         The argument after ``-p``.
 
+    Returns
+    -------
+    str
+        What stands before ``:=``.
+
     Raises
     ------
     orient_traj.OrientationError
@@ -87,6 +101,7 @@ def check_override(rule):
         fail('-p', 'must be followed by name:=value', repr(rule))
     documents = _compose(text, name, by_line=False)
     _check_value(name, documents[0] if documents else None, text)
+    return name
 
 
 def check_params_file(path):
@@ -97,6 +112,11 @@ def check_params_file(path):
     ----------
     path : str
         The file.
+
+    Returns
+    -------
+    list of (str, bool)
+        Every parameter name the file gives, and whether its node path has a wildcard.
 
     Raises
     ------
@@ -110,12 +130,14 @@ def check_params_file(path):
             text = file.read()
     except (OSError, UnicodeDecodeError) as err:
         fail(where, 'must be a readable YAML file', str(err))
+    names = []
     for root in _compose(text, where, by_line=True):
         if isinstance(root, yaml.MappingNode):
-            _check_nodes(root, where, text)
+            _check_nodes(root, where, text, names, wildcard=False)
         elif isinstance(root, yaml.SequenceNode) or _empty(root):
             fail(f'{where}, line {root.start_mark.line + 1}',
                  f'must map node names to {_PARAMS_KEY}', repr(_shown(root, text)))
+    return names
 
 
 def _compose(text, name, *, by_line):
@@ -145,7 +167,7 @@ def _compose(text, name, *, by_line):
         fail(name, 'YAML cannot read it', str(err).splitlines()[0])
 
 
-def _check_nodes(mapping, where, text):
+def _check_nodes(mapping, where, text, names, *, wildcard):
     """Check the node-name levels of a params file down to each ``ros__parameters``."""
     for key, value in mapping.value:
         line = f'{where}, line {key.start_mark.line + 1}'
@@ -154,24 +176,27 @@ def _check_nodes(mapping, where, text):
             if not isinstance(value, yaml.MappingNode):
                 fail(f'{line}: {_PARAMS_KEY}', 'must map parameter names to values',
                      repr(_shown(value, text)))
-            _check_parameters(value, '', where, text)
+            names.extend((name, wildcard) for name in _check_parameters(value, '', where, text))
         elif isinstance(value, yaml.MappingNode):
-            _check_nodes(value, where, text)
+            _check_nodes(value, where, text, names, wildcard=wildcard or '*' in key.value)
         else:
             fail(f'{line}: {key.value}', f'must be a node name holding {_PARAMS_KEY}',
                  repr(_shown(value, text)))
 
 
 def _check_parameters(mapping, prefix, where, text):
-    """Check the parameters of one node; nested mappings are dotted names, as rcl makes them."""
+    """Check the parameters of one node and yield their names, dotted as rcl makes them."""
     for key, value in mapping.value:
         line = f'{where}, line {key.start_mark.line + 1}'
         _check_key(key, line, text)
         name = prefix + key.value
-        if isinstance(value, yaml.MappingNode):
-            _check_parameters(value, name + '.', where, text)
+        if isinstance(value, yaml.MappingNode) and value.value:
+            yield from _check_parameters(value, name + '.', where, text)
         else:
-            _check_value(f'{line}: {name}', value, _shown(value, text))
+            # rcl reads {} as a parameter without a value.
+            if not isinstance(value, yaml.MappingNode):
+                _check_value(f'{line}: {name}', value, _shown(value, text))
+            yield name
 
 
 def _check_key(key, line, text):

@@ -129,6 +129,9 @@ class OrientTrajNode(Node):
 
     Parameters
     ----------
+    shared : collection of str
+        Override names from params-file sections for every node (``/**``): if they are not
+        ours they are for other nodes, and are logged, not refused.
     **kwargs
         Passed to `rclpy.node.Node` (e.g. ``parameter_overrides``, ``cli_args``).
 
@@ -139,15 +142,21 @@ class OrientTrajNode(Node):
 
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, shared=(), **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self._control = threading.Lock()
         self._closing = False
-        self._declare_parameters()
         try:
-            _, notes = params.plan(self.values())
-        except ot.OrientationError as err:
-            raise StartupError(f'invalid parameters: {err}') from None
+            self._declare_parameters(shared)
+            try:
+                _, notes = params.plan(self.values())
+            except ot.OrientationError as err:
+                raise StartupError(f'invalid parameters: {err}') from None
+        except BaseException:
+            # A refused start leaves no half-made node behind, whose parameter services would
+            # answer for orient_traj no more.
+            super().destroy_node()
+            raise
         self._note(notes)
         self.add_pre_set_parameters_callback(self._coerce_callback)
         self.add_on_set_parameters_callback(self._check_callback)
@@ -188,7 +197,7 @@ class OrientTrajNode(Node):
 
     # -- parameters -------------------------------------------------------------------
 
-    def _declare_parameters(self):
+    def _declare_parameters(self, shared):
         # Launch values are read here rather than by declare_parameter so that an integer
         # (-p rate:=50) or an empty list, whose type ROS cannot infer, is accepted, and any
         # other mismatch becomes one line instead of an exception.
@@ -196,9 +205,14 @@ class OrientTrajNode(Node):
         # ROS ignores overrides nobody declares: a misspelt name, or goal.quaternion from an
         # unquoted `goal: {quaternion: [...]}`, would silently run the default instead.
         for name in sorted(overrides):
-            if name not in params.SPECS and not self.has_parameter(name):
-                raise StartupError(
-                    'invalid parameters: ' + params.unknown_rule(name, overrides[name].value))
+            if name in params.SPECS or self.has_parameter(name):
+                continue
+            reason = params.unknown_rule(name, overrides[name].value)
+            # goal.quaternion is our goal mistyped even in a section for every node: it would
+            # start with the default goal.
+            if name not in shared or name.partition('.')[0] in params.ORIENTATIONS:
+                raise StartupError('invalid parameters: ' + reason)
+            self.get_logger().warning(f'ignored (from a section for every node): {reason}')
         for name in params.NAMES:
             value = params.default(name)
             if name in overrides:
@@ -528,7 +542,7 @@ def main(args=None):
     """
     argv = sys.argv if args is None else args
     try:
-        arguments.check(argv)
+        shared = arguments.check(argv)
         _init(argv)
     except ot.OrientationError as err:
         print(f'orient_traj_node: {err}', file=sys.stderr)
@@ -540,7 +554,7 @@ def main(args=None):
     node = executor = None
     status = 0
     try:
-        node = OrientTrajNode()
+        node = OrientTrajNode(shared)
         executor = MultiThreadedExecutor(num_threads=3)
         executor.add_node(node)
         executor.spin()

@@ -14,13 +14,13 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stream  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
 
-import rclpy  # noqa: E402,I100,I202
+from orient_traj.ros.spinning import Spinner  # noqa: E402,I100,I202
+import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
@@ -75,9 +75,9 @@ def replay_run(bag):
     for topic, msg_type in zip(stream.TOPICS, (PoseStamped, QuaternionStamped, TwistStamped)):
         node.create_subscription(msg_type, f'/orient_traj/{topic}', counter(topic), qos,
                                  raw=True)
-    # spin() waits in the middleware; a spin_once() loop would take CPU from the replay.
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    # Spinner waits in the middleware as spin() does, taking no CPU from the replay, and
+    # stops before the node is destroyed (destroyed while spun, it may crash: rclpy#663).
+    spinner = Spinner(executor)
     process = subprocess.Popen([CLI, 'replay', bag, '--report', '--wait', '20'],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -87,8 +87,7 @@ def replay_run(bag):
     finally:
         if process.poll() is None:
             process.kill()
-        executor.shutdown()
-        spinner.join(timeout=5)
+        spinner.stop()
         node.destroy_node()
     if process.returncode:
         sys.exit(f'bench: replay failed: {err.strip()}')

@@ -17,7 +17,6 @@ import struct
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 import numpy as np
@@ -25,7 +24,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stream  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
 
-import rclpy  # noqa: E402,I100,I202
+from orient_traj.ros.spinning import Spinner  # noqa: E402,I100,I202
+import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
@@ -263,9 +263,9 @@ def soak(seconds, run_seconds, rate, loop_duration, warmup, record_dir, log_path
                                                    TwistStamped))]
     start = node.create_client(Trigger, '/orient_traj/start')
     stop = node.create_client(Trigger, '/orient_traj/stop')
-    # spin() waits in the middleware; a spin_once() loop would take CPU from the node.
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    # Spinner waits in the middleware as spin() does, taking no CPU from the node, and
+    # stops before the node is destroyed (destroyed while spun, it may crash: rclpy#663).
+    spinner = Spinner(executor)
     figures = {'runs': [], 'rss': [], 'fds': [], 'bags': []}
     try:
         wait_until(lambda: start.service_is_ready() and stop.service_is_ready() and all(
@@ -316,8 +316,7 @@ def soak(seconds, run_seconds, rate, loop_duration, warmup, record_dir, log_path
             process.kill()
             figures['exit'] = process.wait()
         log.close()
-        executor.shutdown()
-        spinner.join(timeout=5)
+        spinner.stop()
         node.destroy_node()
     with open(log_path) as text:
         figures['log'] = [line.split(': ', 1)[1].strip() for line in text

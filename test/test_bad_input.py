@@ -18,6 +18,7 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.ros.node import OrientTrajNode
+from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
@@ -554,12 +555,10 @@ class Running:
             QuaternionStamped, f'{NAMESPACE}/orient_traj/orientation', self._keep, DEEP,
             raw=True)
         self.client.create_subscription(Log, '/rosout', self._log, DEEP)
-        self.executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
-        self.executors[0].add_node(self.node)
-        self.executors[1].add_node(self.client)
-        self.threads = [threading.Thread(target=e.spin, daemon=True) for e in self.executors]
-        for thread in self.threads:
-            thread.start()
+        executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
+        executors[0].add_node(self.node)
+        executors[1].add_node(self.client)
+        self.spinners = [Spinner(e) for e in executors]
         wait(lambda: self.subscription.get_publisher_count() > 0, 'discovery')
 
     def _keep(self, data):
@@ -607,8 +606,9 @@ class Running:
         assert abs(abs(q[-1] @ GOAL_Q) - 1) < 1e-9
 
     def close(self):
-        for executor in self.executors:
-            executor.shutdown()
+        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+        for spinner in self.spinners:
+            spinner.stop()
         self.node.destroy_node()
         self.client.destroy_node()
 

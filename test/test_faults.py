@@ -22,6 +22,7 @@ import numpy as np
 from orient_traj.bag import writer as bag_writer
 from orient_traj.bag.reader import BagReader
 from orient_traj.ros.node import OrientTrajNode
+from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import Log
 import rclpy
@@ -241,10 +242,9 @@ class Watcher:
                                           self._keeper(topic), DEEP, raw=True)
             for topic, msg_type in STREAMED]
         self.node.create_subscription(Log, '/rosout', self._log, DEEP)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(self.node)
+        self.spinner = Spinner(executor)
 
     def _keeper(self, topic):
         def keep(data):
@@ -258,7 +258,8 @@ class Watcher:
             self.logs.append(msg)
 
     def close(self):
-        self.executor.shutdown()
+        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+        self.spinner.stop()
         self.node.destroy_node()
 
 
@@ -274,8 +275,7 @@ def spin_node(namespace, **overrides):
         Parameter(k, value=v) for k, v in overrides.items()])
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
-    return node, executor
+    return node, Spinner(executor)
 
 
 def start(client_node, namespace):
@@ -352,7 +352,7 @@ def test_a_disk_that_fills_mid_run_is_logged_once_and_streaming_goes_on(ros, sma
     namespace = '/full_disk'
     rate, duration = 200.0, 1.0
     samples = round(rate * duration) + 1
-    node, executor = spin_node(namespace, record_dir=small_disk, rate=rate, duration=duration)
+    node, spinner = spin_node(namespace, record_dir=small_disk, rate=rate, duration=duration)
     watcher = Watcher('full_disk_watcher', namespace)
     try:
         wait(lambda: all(s.get_publisher_count() for s in watcher.subscriptions), 'discovery')
@@ -373,7 +373,7 @@ def test_a_disk_that_fills_mid_run_is_logged_once_and_streaming_goes_on(ros, sma
         assert reader.truncated and 0 < reader.message_count < 3 * samples + 2
     finally:
         watcher.close()
-        executor.shutdown()
+        spinner.stop()
         node.destroy_node()
 
 
@@ -381,7 +381,7 @@ def test_stalled_and_vanishing_clients_do_not_slow_the_node(ros):
     namespace = '/stalled'
     rate, duration = 200.0, 1.0
     samples = round(rate * duration) + 1
-    node, executor = spin_node(namespace, rate=rate, duration=duration)
+    node, spinner = spin_node(namespace, rate=rate, duration=duration)
     watcher = Watcher('stall_watcher', namespace)
     stalled = rclpy.create_node('stalled_client')
     vanishing = rclpy.create_node('vanishing_client')
@@ -393,10 +393,11 @@ def test_stalled_and_vanishing_clients_do_not_slow_the_node(ros):
         vanishing.create_subscription(msg_type, f'{namespace}/orient_traj/{topic}',
                                       lambda msg: None, DEEP)
         for topic, msg_type in STREAMED]
-    others = [SingleThreadedExecutor(), SingleThreadedExecutor()]
-    for other, client in zip(others, (stalled, vanishing)):
+    others = []
+    for client in (stalled, vanishing):
+        other = SingleThreadedExecutor()
         other.add_node(client)
-        threading.Thread(target=other.spin, daemon=True).start()
+        others.append(Spinner(other))
     try:
         wait(lambda: all(s.get_publisher_count() for s in watcher.subscriptions
                          + vanish_subscriptions), 'discovery')
@@ -409,15 +410,16 @@ def test_stalled_and_vanishing_clients_do_not_slow_the_node(ros):
             time.sleep(0.001)
             future.cancel()
         time.sleep(0.4)
-        others[1].shutdown()
+        others[1].stop()
         vanishing.destroy_node()
         assert_on_schedule(watcher, samples, rate)
         # The stalled client really was stalled: it took only a few of the samples.
         assert 0 < len(stalls) < samples
     finally:
+        # stop() waits out a stalled callback's 0.2 s sleep; a second stop() is a no-op.
         for other in others:
-            other.shutdown()
+            other.stop()
         watcher.close()
         stalled.destroy_node()
-        executor.shutdown()
+        spinner.stop()
         node.destroy_node()

@@ -11,6 +11,7 @@ from orient_traj.bag.commands import replay_main
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import Recorder
 from orient_traj.ros.replay import CLOCK_RATE, qos_from_dict, replay
+from orient_traj.ros.spinning import Spinner
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -63,10 +64,9 @@ class Listener:
         self.counted = threading.Condition()
         for name, cls, qos in topics:
             self.node.create_subscription(cls, name, self._callback(name), qos, raw=True)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+        self.spinner = Spinner(executor)
 
     def _callback(self, name):
         def store(data):
@@ -80,8 +80,8 @@ class Listener:
             return self.counted.wait_for(lambda: len(self.received[name]) >= count, timeout)
 
     def close(self):
-        self.executor.shutdown()
-        self.thread.join(5)
+        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+        self.spinner.stop()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

@@ -9,7 +9,8 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.ros import messages, params
-from orient_traj.ros.node import LATCHED_QOS, OrientTrajNode, RunError, Schedule, StartupError
+from orient_traj.ros.messages import Schedule
+from orient_traj.ros.node import LATCHED_QOS, OrientTrajNode, RunError, StartupError
 from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import ParameterType

@@ -1,4 +1,5 @@
 """ROS messages of a trajectory, built in bulk off the streaming path."""
+from fractions import Fraction
 import functools
 import struct
 
@@ -24,6 +25,42 @@ TWIST_FIELDS = ('twist.angular.x', 'twist.angular.y', 'twist.angular.z')
 # distinct from each other and from any small integer or plain text.
 _SEC, _NANOSEC = 0x5EC0_5EC1, 987_654_321
 _AXIS_COLORS = ((0.9, 0.1, 0.1), (0.1, 0.8, 0.1), (0.15, 0.35, 1.0))
+
+
+class Schedule:
+    """
+    The sample times of a run: sample j at start + j/rate, in integer nanoseconds.
+
+    Parameters
+    ----------
+    start_ns : int
+        The run start on the node's clock.
+    rate : float
+        Samples per second; taken as the nearest fraction with a denominator up to 10**6,
+        so that 29.97 Hz is 2997/100 exactly.
+
+    """
+
+    def __init__(self, start_ns, rate):
+        fraction = Fraction(rate).limit_denominator(10**6)
+        # period = whole + part/num nanoseconds, so j*period never needs more than 64 bits.
+        self.start_ns = int(start_ns)
+        self._num, self._den = fraction.numerator, fraction.denominator
+        self._whole, self._part = divmod(NS_PER_S * fraction.denominator, fraction.numerator)
+
+    def stamp(self, j):
+        """Return the stamp of sample `j` (int or int array), rounded to the nearest ns."""
+        return (self.start_ns + j * self._whole
+                + (2 * j * self._part + self._num) // (2 * self._num))
+
+    def due(self, now_ns):
+        """Return the index of the last sample whose stamp is at or before `now_ns`."""
+        j = (now_ns - self.start_ns) * self._num // (NS_PER_S * self._den)
+        while j >= 0 and self.stamp(j) > now_ns:
+            j -= 1
+        while self.stamp(j + 1) <= now_ns:
+            j += 1
+        return max(j, -1)
 
 
 def _sentinel(k):

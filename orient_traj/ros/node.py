@@ -1,5 +1,4 @@
 """The orient_traj ROS 2 node: parameters, fixed-rate streaming, recording, the services."""
-from fractions import Fraction
 import os
 import sys
 import tempfile
@@ -7,13 +6,12 @@ import threading
 
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
 from nav_msgs.msg import Path
-from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.writer import Recorder
-from orient_traj.errors import fail
 from orient_traj.ros import arguments, messages, params, spinning
+from orient_traj.ros.plan_server import PlanServer
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -25,7 +23,6 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -66,42 +63,6 @@ class RunError(RuntimeError):
 def type_name(msg_type):
     """Return the ROS name of a message class, e.g. ``geometry_msgs/msg/PoseStamped``."""
     return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
-
-
-class Schedule:
-    """
-    The sample times of a run: sample j at start + j/rate, in integer nanoseconds.
-
-    Parameters
-    ----------
-    start_ns : int
-        The run start on the node's clock.
-    rate : float
-        Samples per second; taken as the nearest fraction with a denominator up to 10**6,
-        so that 29.97 Hz is 2997/100 exactly.
-
-    """
-
-    def __init__(self, start_ns, rate):
-        fraction = Fraction(rate).limit_denominator(10**6)
-        # period = whole + part/num nanoseconds, so j*period never needs more than 64 bits.
-        self.start_ns = int(start_ns)
-        self._num, self._den = fraction.numerator, fraction.denominator
-        self._whole, self._part = divmod(NS_PER_S * fraction.denominator, fraction.numerator)
-
-    def stamp(self, j):
-        """Return the stamp of sample `j` (int or int array), rounded to the nearest ns."""
-        return (self.start_ns + j * self._whole
-                + (2 * j * self._part + self._num) // (2 * self._num))
-
-    def due(self, now_ns):
-        """Return the index of the last sample whose stamp is at or before `now_ns`."""
-        j = (now_ns - self.start_ns) * self._num // (NS_PER_S * self._den)
-        while j >= 0 and self.stamp(j) > now_ns:
-            j -= 1
-        while self.stamp(j + 1) <= now_ns:
-            j += 1
-        return max(j, -1)
 
 
 class _Run:
@@ -173,8 +134,10 @@ class OrientTrajNode(Node):
         self._runs = 0
         self._waiting_for_clock = False
         control_group = MutuallyExclusiveCallbackGroup()
-        self.create_service(GetPlan, '~/plan', self.plan_callback,
-                            callback_group=MutuallyExclusiveCallbackGroup())
+        # ~/plan is answered by a child process: see plan_server for why.
+        self._plan_server = PlanServer(
+            self.resolve_service_name('~/plan'), self.get_name(), self.get_namespace(),
+            self.values(), self.get_parameter('use_sim_time').value)
         self.create_service(Trigger, '~/start', self.start_callback,
                             callback_group=control_group)
         self.create_service(Trigger, '~/stop', self.stop_callback, callback_group=control_group)
@@ -251,7 +214,11 @@ class OrientTrajNode(Node):
                 reason = params.refusal(params.coerce(parameter))
                 if reason:
                     return SetParametersResult(successful=False, reason=reason)
-        return super().set_parameters_atomically(parameter_list)
+        result = super().set_parameters_atomically(parameter_list)
+        server = getattr(self, '_plan_server', None)
+        if result.successful and server is not None:
+            server.update(self.values())
+        return result
 
     def values(self):
         """Return the current value of every orient_traj parameter, by name."""
@@ -322,7 +289,8 @@ class OrientTrajNode(Node):
                         if values['mode'] == 'pingpong' else forward)
             run = _Run(self._runs + 1, values, forward, backward)
             placeholder = messages.Restamped.sentinel
-            offsets = Schedule(0, values['rate']).stamp(np.arange(run.count, dtype=np.int64))
+            offsets = messages.Schedule(0, values['rate']).stamp(
+                np.arange(run.count, dtype=np.int64))
             path = messages.Restamped(messages.path(
                 frame_id, placeholder(0), placeholder(np.arange(run.count)), traj.positions,
                 traj.quaternions), run.count)
@@ -337,7 +305,7 @@ class OrientTrajNode(Node):
                     values, ot.__version__, on_error=lambda text: self._run_logger().error(text))
             self._recorder = run.recorder
             start_ns = self.get_clock().now().nanoseconds + LEAD_NS
-            run.schedule = Schedule(start_ns, values['rate'])
+            run.schedule = messages.Schedule(start_ns, values['rate'])
             self._publish('path', path.stamped(start_ns + offsets), start_ns)
             self._publish('markers', markers.stamped([start_ns]), start_ns)
             run.thread = threading.Thread(target=self._stream, args=(run,),
@@ -460,6 +428,7 @@ class OrientTrajNode(Node):
         with self._control:
             self._closing = True
             self._end_run('shut down')
+        self._plan_server.close()
         super().destroy_node()
 
     # -- services ---------------------------------------------------------------------
@@ -480,54 +449,6 @@ class OrientTrajNode(Node):
         response.message = self.stop_run()
         response.success = True
         return response
-
-    def plan_callback(self, request, response):
-        """
-        Answer ~/plan: the sampled trajectory as a Path, without streaming it.
-
-        An all-zero quaternion in the request's start or goal stands for that parameter
-        (with the position it gives); otherwise the request's pose is used. Positions go
-        linearly in time from start to goal.
-
-        """
-        values = self.values()
-        frame_id = values['frame_id']
-        now_ns = self.get_clock().now().nanoseconds
-        ends = []
-        for pose in (request.start.pose, request.goal.pose):
-            q = pose.orientation
-            given = np.array([q.x, q.y, q.z, q.w])
-            position = pose.position
-            ends.append((given, np.array([position.x, position.y, position.z]))
-                        if given.any() else (None, None))
-        try:
-            for name, (_, position) in zip(('start', 'goal'), ends):
-                if position is not None and not np.isfinite(position).all():
-                    fail(name, 'position must be finite', _triple(position))
-            traj, notes = params.plan(values, start=ends[0][0], goal=ends[1][0])
-            positions = traj.positions
-            if ends[0][0] is not None or ends[1][0] is not None:
-                first = positions[0] if ends[0][1] is None else ends[0][1]
-                last = positions[-1] if ends[1][1] is None else ends[1][1]
-                with np.errstate(over='ignore'):
-                    step = last - first
-                if not np.isfinite(step).all():
-                    fail('goal', 'position must be a finite distance from the start',
-                         f'{_triple(last)} from {_triple(first)}')
-                share = traj.t / traj.t[-1] if traj.t[-1] > 0 else np.zeros_like(traj.t)
-                positions = first + np.outer(share, step)
-        except ot.OrientationError as err:
-            self.get_logger().error(f'~/plan refused: {err}')
-            response.plan = Path(header=Header(stamp=messages.stamp(now_ns), frame_id=frame_id))
-            return response
-        self._note(notes)
-        stamps = Schedule(now_ns, values['rate']).stamp(np.arange(len(traj.t), dtype=np.int64))
-        response.plan = messages.path(frame_id, now_ns, stamps, positions, traj.quaternions)
-        return response
-
-
-def _triple(position):
-    return '(' + ', '.join(f'{x:g}' for x in position) + ')'
 
 
 def main(args=None):

@@ -50,6 +50,8 @@ LEAD_NS = 20_000_000
 # How long the streaming thread waits on a simulated clock before looking again; every
 # /clock update wakes it sooner.
 SIM_POLL_S = 0.1
+# How often the main loop looks whether a signal has shut the context down, s.
+SPIN_CHECK_S = 0.1
 
 
 class StartupError(Exception):
@@ -478,12 +480,20 @@ def main(args=None):
         node = OrientTrajNode(shared)
         executor = MultiThreadedExecutor(num_threads=3)
         executor.add_node(node)
-        executor.spin()
+        # Not executor.spin(): a SIGINT/SIGTERM that shuts the context down while the
+        # executor rebuilds its wait set can leave spin() waiting for ever (a race in
+        # rclpy's executors); a bounded wait looks at the context again.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_CHECK_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (StartupError, ParameterException) as err:
         rclpy.logging.get_logger(NODE_NAME).error(str(err))
         status = 2
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # A signal shut the context down while the node was still starting: just end.
     finally:
         try:
             if executor is not None:

@@ -1,7 +1,6 @@
 """Bad input through every entry point: library, CLI, launch, set_parameters, ~/plan (issue 5)."""
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-import json
 import math
 import os
 import pathlib
@@ -29,6 +28,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
+from support import run_cli_batch
 import yaml
 
 BIN = pathlib.Path(sys.executable).parent
@@ -357,25 +357,6 @@ LAUNCHED = {'empty', 'unclosed', 'overflow_literal', 'import', 'deep_parentheses
             'reflection', 'bad_waypoint', 'unknown_method', 'unknown_profile', 'unknown_mode',
             'empty_frame', 'sequence_unused_by_slerp', 'zero_rate', 'nan_rate', 'word_rate',
             'overflow_duration', 'bomb_rate', 'waypoints_numbers', 'word_flag'}
-BATCH = """
-import contextlib, io, json, sys, traceback, warnings
-from orient_traj.cli import main
-results = []
-for argv in json.load(sys.stdin):
-    out = io.StringIO()
-    # catch_warnings: each case starts from the interpreter's filters, as a fresh process.
-    with warnings.catch_warnings(), contextlib.redirect_stdout(out), \
-            contextlib.redirect_stderr(out):
-        try:
-            status = main(argv)
-        except SystemExit as exit_:
-            status = exit_.code if isinstance(exit_.code, int) else 1
-        except BaseException:
-            traceback.print_exc()
-            status = 1
-    results.append([status, out.getvalue()])
-print(json.dumps(results))
-"""
 
 
 def run_child(argv):
@@ -456,10 +437,8 @@ def launch_argv(case):
 def cli_results():
     """Run every CLI case in one batch child and the EXECUTABLE ones as orient-traj."""
     argvs = [cli_args(c, e) for c in CASES for e in ('cli', 'convert') if e in c.entries()]
-    batch = subprocess.run([sys.executable, '-c', BATCH], input=json.dumps(argvs),
-                           capture_output=True, text=True, timeout=60, check=True)
-    results = {argv: (status, text, 0.0, 0)
-               for argv, (status, text) in zip(argvs, json.loads(batch.stdout))}
+    results = {argv: (status, out + err, 0.0, 0)
+               for argv, (status, out, err) in zip(argvs, run_cli_batch(argvs, timeout=60))}
     executables = run_all([(CLI,) + argv for argv in argvs
                            if any(argv == cli_args(c, e) for c in CASES if c.label in EXECUTABLE
                                   for e in ('cli', 'convert') if e in c.entries())])

@@ -1,11 +1,9 @@
 """Faults: cut bags, a disk that fills mid-run, stalled and vanishing clients (issue 5)."""
 import errno
 import io
-import json
 import os
 import pathlib
 import random
-import signal
 import struct
 import subprocess
 import sys
@@ -31,10 +29,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
+from support import record_with_node, run_cli_batch
 
 BIN = pathlib.Path(sys.executable).parent
 CLI = str(BIN / 'orient-traj')
-NODE = str(BIN / 'orient_traj_node')
 SEED = 20261212
 CUTS = 20
 DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
@@ -45,25 +43,6 @@ COMMANDS = {'info': [], 'replay': ['--wait', '0', '--rate', '20', '--report'],
 # These cuts also run as the installed executable; all of them run through cli.main in one
 # child per command (a plot is ~1 s of CPU, a launch of rclpy ~0.3 s).
 EXECUTABLE_CUTS = (0, 7, 19)
-BATCH = """
-import contextlib, io, json, sys, traceback, warnings
-from orient_traj.cli import main
-results = []
-for argv in json.load(sys.stdin):
-    out, err = io.StringIO(), io.StringIO()
-    # catch_warnings: each case starts from the interpreter's filters, as a fresh process.
-    with warnings.catch_warnings(), contextlib.redirect_stdout(out), \
-            contextlib.redirect_stderr(err):
-        try:
-            status = main(argv)
-        except SystemExit as exit_:
-            status = exit_.code if isinstance(exit_.code, int) else 1
-        except BaseException:
-            traceback.print_exc()
-            status = 1
-    results.append([status, out.getvalue(), err.getvalue()])
-print(json.dumps(results))
-"""
 
 
 # ---------------------------------------------------------------- cut bags
@@ -71,22 +50,7 @@ print(json.dumps(results))
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
     """Record 1.2 s of the node at 200 Hz as a user runs it; return the bag directory."""
-    record_dir = tmp_path_factory.mktemp('record')
-    node = subprocess.Popen(
-        [NODE, '--ros-args', '-p', 'autostart:=true', '-p', f'record_dir:={record_dir}',
-         '-p', 'duration:=1.2', '-p', 'rate:=200.0'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
-    try:
-        deadline = time.monotonic() + 20
-        while not list(record_dir.glob('*/metadata.yaml')):
-            assert time.monotonic() < deadline and node.poll() is None, 'no bag was finished'
-            time.sleep(0.05)
-    finally:
-        node.send_signal(signal.SIGINT)
-        log = node.communicate(timeout=10)[0]
-    assert node.returncode == 0, log
-    (bag,) = record_dir.glob('*/metadata.yaml')
-    return bag.parent
+    return record_with_node(tmp_path_factory.mktemp('record'), 1.2, 200.0)
 
 
 def readable_messages(data):
@@ -137,11 +101,7 @@ def command_results(cut_bags, tmp_path_factory):
     def batch(command):
         mine = [k for k in keys if k[0] == command]
         argvs = [_argv(c, cut_bags[i][0], out / f'{c}_{i}') for c, i in mine]
-        done = subprocess.run([sys.executable, '-c', BATCH], input=json.dumps(argvs),
-                              capture_output=True, text=True, timeout=120,
-                              env=os.environ.copy())
-        assert done.returncode == 0, done.stderr
-        results.update(zip(mine, map(tuple, json.loads(done.stdout))))
+        results.update(zip(mine, run_cli_batch(argvs)))
 
     def executable(command, i):
         done = subprocess.run([CLI] + _argv(command, cut_bags[i][0], out / f'exe_{command}_{i}'),

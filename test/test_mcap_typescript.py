@@ -1,19 +1,16 @@
 """A recorded bag as Foxglove reads it: the reference TypeScript reader @mcap/core (issue 5)."""
 import hashlib
 import json
-import os
 import pathlib
 import shutil
-import signal
 import subprocess
 import sys
-import time
 
 from mcap.reader import make_reader
 import pytest
+from support import record_with_node
 
 TS_DIR = pathlib.Path(__file__).resolve().parent / 'ts'
-NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
 RATE = 200.0
 DURATION = 0.3
 SAMPLES = round(DURATION * RATE) + 1
@@ -41,21 +38,8 @@ def typescript_reader():
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
     """Record one run of the node as a user starts it; return the .mcap file."""
-    record_dir = tmp_path_factory.mktemp('record')
-    node = subprocess.Popen(
-        [NODE, '--ros-args', '-p', 'autostart:=true', '-p', f'record_dir:={record_dir}',
-         '-p', f'duration:={DURATION}', '-p', f'rate:={RATE}', '-p', 'mode:=once'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
-    try:
-        deadline = time.monotonic() + 20
-        while not list(record_dir.glob('*/metadata.yaml')):
-            assert time.monotonic() < deadline and node.poll() is None, 'no bag was finished'
-            time.sleep(0.05)
-    finally:
-        node.send_signal(signal.SIGINT)
-        log = node.communicate(timeout=10)[0]
-    assert node.returncode == 0, log
-    (mcap_file,) = record_dir.glob('*/*_0.mcap')
+    bag = record_with_node(tmp_path_factory.mktemp('record'), DURATION, RATE)
+    (mcap_file,) = bag.glob('*_0.mcap')
     return mcap_file
 
 

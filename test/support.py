@@ -1,0 +1,72 @@
+"""Helpers shared by several test modules: a batch of CLI runs, a bag recorded by the node."""
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
+
+_BATCH = """
+import contextlib, io, json, sys, traceback, warnings
+from orient_traj.cli import main
+results = []
+for argv in json.load(sys.stdin):
+    out, err = io.StringIO(), io.StringIO()
+    # catch_warnings: each case starts from the interpreter's filters, as a fresh process.
+    with warnings.catch_warnings(), contextlib.redirect_stdout(out), \\
+            contextlib.redirect_stderr(err):
+        try:
+            status = main(argv)
+        except SystemExit as exit_:
+            status = exit_.code if isinstance(exit_.code, int) else 1
+        except BaseException:
+            traceback.print_exc()
+            status = 1
+    results.append([status, out.getvalue(), err.getvalue()])
+print(json.dumps(results))
+"""
+
+
+def run_cli_batch(argvs, timeout=120):
+    """
+    Run `orient_traj.cli.main` on each argument list in one child process.
+
+    Returns
+    -------
+    list of (int, str, str)
+        Exit status, stdout and stderr of each run, in order.
+
+    """
+    done = subprocess.run([sys.executable, '-c', _BATCH], input=json.dumps(argvs),
+                          capture_output=True, text=True, timeout=timeout,
+                          env=os.environ.copy())
+    assert done.returncode == 0, done.stderr
+    return [tuple(result) for result in json.loads(done.stdout)]
+
+
+def record_with_node(record_dir, duration, rate):
+    """
+    Record one run of the node as a user starts it; return the bag directory.
+
+    The node runs as a subprocess with ``autostart`` and ``record_dir``, and is stopped by
+    SIGINT once the run's bag is finished.
+
+    """
+    node = subprocess.Popen(
+        [NODE, '--ros-args', '-p', 'autostart:=true', '-p', f'record_dir:={record_dir}',
+         '-p', f'duration:={duration}', '-p', f'rate:={rate}', '-p', 'mode:=once'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+    try:
+        deadline = time.monotonic() + 20
+        while not list(pathlib.Path(record_dir).glob('*/metadata.yaml')):
+            assert time.monotonic() < deadline and node.poll() is None, 'no bag was finished'
+            time.sleep(0.05)
+    finally:
+        node.send_signal(signal.SIGINT)
+        log = node.communicate(timeout=10)[0]
+    assert node.returncode == 0, log
+    (bag,) = pathlib.Path(record_dir).glob('*/metadata.yaml')
+    return bag.parent

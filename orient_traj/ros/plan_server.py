@@ -10,8 +10,8 @@ when the node is destroyed, and also when the node's process dies however it die
 
 """
 import multiprocessing
-import os
 import threading
+import time
 
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -24,8 +24,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
-# How much lower the child's CPU priority is than the streaming node's (nice(2)).
-PLAN_NICENESS = 5
+# How long a parameter change waits for the child to take it, s.
+UPDATE_TIMEOUT_S = 2.0
 
 
 def answer(values, request, now_ns, logger):
@@ -113,19 +113,32 @@ class PlanServer:
         context = multiprocessing.get_context('spawn')
         self._conn, child = context.Pipe()
         self._process = context.Process(
-            target=_serve, args=(child, service_name, f'{node_name}_plan', namespace,
-                                 use_sim_time), name='orient_traj ~/plan', daemon=True)
+            target=_serve, args=(child, dict(values), service_name, f'{node_name}_plan',
+                                 namespace, use_sim_time), name='orient_traj ~/plan', daemon=True)
         self._process.start()
         child.close()
         self._lock = threading.Lock()
-        self.update(values)
+        self._sent = 0
 
     def update(self, values):
-        """Plan with `values` from now on (a child that is gone is not an error here)."""
+        """
+        Plan with `values` from now on.
+
+        Returns once the child has them (so a ~/plan call after a parameter set answers
+        with the new set), or after `UPDATE_TIMEOUT_S` if the child is still starting; a
+        child that is gone is not an error here.
+
+        """
         with self._lock:
+            self._sent += 1
+            deadline = time.monotonic() + UPDATE_TIMEOUT_S
             try:
-                self._conn.send(dict(values))
-            except (BrokenPipeError, OSError):
+                self._conn.send((self._sent, dict(values)))
+                # Acknowledgements of earlier sets that timed out may come first.
+                while self._conn.poll(max(0.0, deadline - time.monotonic())):
+                    if self._conn.recv() == self._sent:
+                        break
+            except (EOFError, OSError):
                 pass
 
     def close(self, timeout=2.0):
@@ -139,11 +152,8 @@ class PlanServer:
             self._process.join()
 
 
-def _serve(conn, service_name, node_name, namespace, use_sim_time):
+def _serve(conn, values, service_name, node_name, namespace, use_sim_time):
     """Run in the child: offer the service until the pipe closes or a signal ends it."""
-    # Plans can wait a little; the stream, in the parent, should not have to.
-    os.nice(PLAN_NICENESS)
-    values = conn.recv()
     rclpy.init(args=[])
     node = rclpy.create_node(node_name, namespace=namespace, parameter_overrides=[
         Parameter('use_sim_time', value=use_sim_time)])
@@ -157,7 +167,8 @@ def _serve(conn, service_name, node_name, namespace, use_sim_time):
     def listen():
         try:
             while True:
-                current['values'] = conn.recv()
+                number, current['values'] = conn.recv()
+                conn.send(number)
         except (EOFError, OSError):
             pass
         executor.shutdown(timeout_sec=0)

@@ -132,19 +132,20 @@ def plan_bench(node, executor, samples, repeats):
 
 
 def node_side_plan(samples, repeats):
-    """Time the node's ~/plan callback in this process (no transport, no client decode)."""
+    """Time the ~/plan answer in this process (no transport, no client decode)."""
     from nav_msgs.srv import GetPlan
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from orient_traj.ros.node import OrientTrajNode
-    node = OrientTrajNode(parameter_overrides=[
-        Parameter('rate', value=1000.0), Parameter('duration', value=(samples - 1) / 1000.0)])
+    from orient_traj.ros import params, plan_server
+    values = {name: params.default(name).value for name in params.NAMES}
+    values.update(rate=1000.0, duration=(samples - 1) / 1000.0)
+    logger = rclpy.logging.get_logger('bench')
     ask = GetPlan.Request()
     ask.start.pose.orientation.w = ask.goal.pose.orientation.w = 0.0
     callback, convert, decode = [], [], []
     for _ in range(repeats):
         began = time.perf_counter()
-        answer = node.plan_callback(ask, GetPlan.Response())
+        answer = GetPlan.Response(plan=plan_server.answer(values, ask, time.time_ns(), logger))
         middle = time.perf_counter()
         data = serialize_message(answer)  # what rclpy does to send the answer
         sent = time.perf_counter()
@@ -152,7 +153,6 @@ def node_side_plan(samples, repeats):
         callback.append(middle - began)
         convert.append(sent - middle)
         decode.append(time.perf_counter() - sent)
-    node.destroy_node()
     return [np.array(times) * 1e3 for times in (callback, convert, decode)]
 
 

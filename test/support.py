@@ -70,3 +70,11 @@ def record_with_node(record_dir, duration, rate):
     assert node.returncode == 0, log
     (bag,) = pathlib.Path(record_dir).glob('*/metadata.yaml')
     return bag.parent
+
+
+def wait(condition, what, timeout=20.0, poll=0.01):
+    """Poll `condition` until it holds; fail the test after `timeout` seconds."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f'timed out waiting for {what}'
+        time.sleep(poll)

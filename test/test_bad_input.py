@@ -1,6 +1,7 @@
 """Bad input through every entry point: library, CLI, launch, set_parameters, ~/plan (issue 5)."""
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+import functools
 import math
 import os
 import pathlib
@@ -28,7 +29,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import run_cli_batch
+from support import run_cli_batch, wait as support_wait
 import yaml
 
 BIN = pathlib.Path(sys.executable).parent
@@ -592,11 +593,7 @@ class Running:
         self.client.destroy_node()
 
 
-def wait(condition, what, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        time.sleep(0.01)
+wait = functools.partial(support_wait, timeout=10.0)
 
 
 @pytest.fixture(scope='module')

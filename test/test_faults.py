@@ -1,5 +1,6 @@
 """Faults: cut bags, a disk that fills mid-run, stalled and vanishing clients (issue 5)."""
 import errno
+import functools
 import io
 import os
 import pathlib
@@ -29,7 +30,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
-from support import record_with_node, run_cli_batch
+from support import record_with_node, run_cli_batch, wait as support_wait
 
 BIN = pathlib.Path(sys.executable).parent
 CLI = str(BIN / 'orient-traj')
@@ -223,11 +224,7 @@ class Watcher:
         self.node.destroy_node()
 
 
-def wait(condition, what, timeout=15.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        time.sleep(0.01)
+wait = functools.partial(support_wait, timeout=15.0)
 
 
 def spin_node(namespace, **overrides):

@@ -1,4 +1,5 @@
 """The node as a user starts it: a subprocess driven through topics and services (issue 3)."""
+import functools
 import os
 import pathlib
 import signal
@@ -20,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
+from support import wait as support_wait
 import yaml
 
 NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
@@ -43,11 +45,7 @@ def client():
     rclpy.try_shutdown()
 
 
-def wait(condition, what, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        time.sleep(0.02)
+wait = functools.partial(support_wait, timeout=20.0, poll=0.02)
 
 
 def call(client, srv_type, name, request, tries=1):

@@ -1,4 +1,5 @@
 """Runs recorded by the node, read back by rosbags and mcap_ros2, and replayed (issue 4)."""
+import functools
 import glob
 import hashlib
 import itertools
@@ -29,6 +30,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from std_srvs.srv import Trigger
+from support import wait as support_wait
 # The same field walk the bag writer's tests use for every reader's message objects.
 from test_bag_writer import tree
 from visualization_msgs.msg import MarkerArray
@@ -50,11 +52,7 @@ def ros():
     rclpy.try_shutdown()
 
 
-def wait(condition, what, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        time.sleep(0.01)
+wait = functools.partial(support_wait, timeout=20.0)
 
 
 class Listener:

@@ -115,14 +115,13 @@ def _wait_for_bag(record_dir, known, timeout=10.0):
 
 
 def _start_node(record_dir, log_path):
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # The node and this process's client alike stay on this machine unless told otherwise.
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     command = _node_command() + [
         '--ros-args', '--params-file', str(config_file()), '-p', f'record_dir:={record_dir}',
         '-p', f'duration:={DURATION}', '-p', f'rate:={RATE}', '-p', 'mode:=once']
     log = open(log_path, 'w', encoding='utf-8')
-    return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log
+    return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT), log
 
 
 def _stop_node(process):

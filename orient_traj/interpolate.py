@@ -235,9 +235,17 @@ def lin_matrix(keys, seg, h):
     return quats, omega, alpha, orthonormality_defect(m), np.linalg.det(m)
 
 
-def _segments(count, s):
-    """Segment index and local parameter of each global path parameter ``s`` in [0, 1]."""
+def segments(count, s):
+    """
+    Return the segment index and local parameter of each global path parameter `s`.
+
+    Every one of the `count` segments gets the same share of [0, 1]; a sample within 1e-9
+    of a segment boundary is put exactly on it, so that waypoints are hit exactly.
+
+    """
     scaled = np.asarray(s, dtype=float) * count
+    nearest = np.round(scaled)
+    scaled = np.where(np.abs(scaled - nearest) < 1e-9, nearest, scaled)
     seg = np.clip(np.floor(scaled).astype(np.intp), 0, count - 1)
     return seg, scaled - seg
 
@@ -299,7 +307,7 @@ def slerp_samples(keys, s):
     if len(keys) == 2:
         # One segment: its angle is a scalar, not gathered per sample.
         return _slerp_values(keys, 0, s)
-    return _slerp_values(keys, *_segments(len(keys) - 1, s))
+    return _slerp_values(keys, *segments(len(keys) - 1, s))
 
 
 def squad_samples(keys, s):
@@ -319,7 +327,7 @@ def squad_samples(keys, s):
 
     """
     keys = shortest_path(keys)
-    seg, h = _segments(len(keys) - 1, s)
+    seg, h = segments(len(keys) - 1, s)
     controls = squad_controls(keys)
     a = _slerp_rows(keys, seg, h)
     b = _slerp_rows(controls, seg, h)

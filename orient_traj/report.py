@@ -11,7 +11,8 @@ import numpy as np
 from orient_traj import plot
 from orient_traj.cli import OneLineParser
 from orient_traj.errors import OrientationError
-from orient_traj.rotations.quaternion import quaternion_conjugate, quaternion_multiply
+from orient_traj.rotations.quaternion import (
+    quaternion_conjugate, quaternion_multiply, sign_continuous)
 from orient_traj.trajectory import chordal_speed, CSV_COLUMNS, METHODS, plan
 
 USAGE_ERROR = 2
@@ -66,12 +67,6 @@ def _check_series(source, t, quaternions, omega, alpha, speed):
         _bad(source, f'quaternions must be unit (norm within {QUATERNION_NORM_TOLERANCE:g} '
              f'of 1), sample {i} has norm {norms[i]:.6g}')
     return quaternions / norms[:, None]
-
-
-def _sign_continuous(quaternions):
-    flips = np.einsum('ij,ij->i', quaternions[1:], quaternions[:-1]) < 0
-    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2, -1.0, 1.0)])
-    return quaternions * sign[:, None]
 
 
 def _load_csv(source, text):
@@ -206,7 +201,7 @@ def _load_bag(source):
         omega = np.array([omega_at[ns] for ns in stamps.tolist()], dtype=float)
     t = (stamps - stamps[0]) / 1e9
     q = _check_series(source, t, q, omega, None, None)
-    q = _sign_continuous(q)
+    q = sign_continuous(q)
     if omega is None:
         omega = _omega_from_quaternions(t, q)
         omega_note = 'no twists recorded: ω from differencing the quaternions'

@@ -173,7 +173,7 @@ def parse_spec(text, *, name='orientation', orthonormalize=False):
 
 
 def _degree_scale(kind):
-    scale = np.full(len(kind.counts and range(kind.counts[0])), np.pi / 180)
+    scale = np.full(kind.counts[0], np.pi / 180)
     if kind.base == 'axis_angle':
         scale[:3] = 1.0
     return scale

@@ -294,11 +294,8 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
                  f'{reach:.4g} rad in {span:.4g} s with max_velocity={v_max}, '
                  f'max_acceleration={a_max}')
     s, ds, dds = path_parameter(t, span, profile, ta)
-    scaled = s * segments
-    nearest = np.round(scaled)
-    scaled = np.where(np.abs(scaled - nearest) < 1e-9, nearest, scaled)
-    seg = np.clip(np.floor(scaled).astype(np.intp), 0, segments - 1)
-    h = Jet(scaled - seg, ds * segments, dds * segments)
+    seg, local = interpolate.segments(segments, s)
+    h = Jet(local, ds * segments, dds * segments)
 
     seq = defect = det = None
     if method == 'lin_matrix':

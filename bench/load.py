@@ -7,7 +7,11 @@
 # p50/p99 and the loaded/unloaded p99 ratio; ~/plan latency p50/p99 from the clients,
 # counting the calls made while the stream ran.  ~/plan answers the configured
 # trajectory, i.e. the streamed run: round(duration*rate)+1 poses.
+# --realtime P runs the node under `chrt -f P` (see orient_traj/ros/realtime.py) and this
+# process's subscriber at SCHED_FIFO P too, as a robot's controller would be; the plan
+# clients go back to ordinary scheduling.
 #     .venv/bin/python bench/load.py [--rate 1000] [--duration 10] [--clients 8] [--rounds 2]
+#                                    [--threads] [--realtime 50]
 import argparse
 import contextlib
 import json
@@ -25,7 +29,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import record_replay  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
 import soak  # noqa: E402
 
-import rclpy  # noqa: E402,I100,I202
+from orient_traj.ros import realtime  # noqa: E402,I100,I202
+import rclpy  # noqa: E402
 
 
 def client_loop(index, stop, calls, ready):
@@ -77,6 +82,7 @@ def client_main(threads):
     list of ``(sent_ns, latency_ns, poses)`` of every call.
 
     """
+    realtime.normal_scheduling()  # started by a --realtime bench, it is load all the same
     rclpy.init()
     stop = threading.Event()
     lock = threading.Lock()
@@ -184,12 +190,12 @@ def latency(calls, window_ns, expected):
     }
 
 
-def load_rounds(rate, duration, clients, threads, rounds, work, depth=10):
+def load_rounds(rate, duration, clients, threads, rounds, work, depth=10, prefix=()):
     """
     Run `rounds` pairs of (unloaded, loaded) recorded runs; return both lists of figures.
 
     Each loaded run's figures get ``plan`` (see :func:`latency`) and ``clients`` (every
-    call the clients made).
+    call the clients made); `prefix` goes before the node's command.
 
     """
     unloaded, loaded = [], []
@@ -202,7 +208,8 @@ def load_rounds(rate, duration, clients, threads, rounds, work, depth=10):
                     return plan_load(clients, threads, calls)
             else:
                 during = contextlib.nullcontext
-            figures = record_replay.node_run(rate, duration, record_dir, during, depth)
+            figures = record_replay.node_run(rate, duration, record_dir, during, depth,
+                                             prefix)
             figures = check_run(figures, rate, duration, record_dir)
             if name == 'loaded':
                 figures['plan'] = latency(calls, figures['window_ns'], figures['expected'])
@@ -211,13 +218,52 @@ def load_rounds(rate, duration, clients, threads, rounds, work, depth=10):
     return unloaded, loaded
 
 
+def summary(figures):
+    """
+    Return one run's figures that JSON can hold.
+
+    ``steps_ns`` (per topic): the distinct differences between consecutive stamps
+    received, in ns; one period alone when nothing was lost.
+
+    """
+    kept = ('expected', 'lost', 'gaps', 'exact', 'p50_ms', 'p99_ms', 'max_ms', 'cpu_pct',
+            'exit', 'plan', 'log')
+    out = {key: figures[key] for key in kept if key in figures}
+    out['bag'] = list(figures['bag'])
+    steps = {topic: sorted({int(d) for d in np.diff(stamps)})
+             for topic, stamps in figures['stamps'].items()}
+    out['steps_ns'] = steps
+    out['exact'] = bool(out['exact'])
+    return out
+
+
 def describe(figures):
     """Return one run's stream figures as one line."""
     reads, problems = figures['bag']
-    return (f'lost {figures["lost"]}, stamps exact {"yes" if figures["exact"] else "NO"}, '
+    pose_gaps = figures['gaps']['pose']
+    inside = sum(count for _, count in pose_gaps)
+    where = (f' (~/pose: {inside} between samples received, at {pose_gaps[:3]}; '
+             f'{figures["lost"]["pose"] - inside} before the first or after the last)'
+             if figures['lost']['pose'] else '')
+    return (f'lost {figures["lost"]}{where}, stamps exact {"yes" if figures["exact"] else "NO"}, '
             f'interval p50 {figures["p50_ms"]:.3f} ms p99 {figures["p99_ms"]:.3f} ms max '
             f'{figures["max_ms"]:.3f} ms, node CPU {figures["cpu_pct"]:.0f} %, bag '
             f'{reads} messages {"whole and exact" if not problems else problems[:3]}')
+
+
+def fifo(priority):
+    """
+    Put this process (its subscriber and the middleware's threads, made later) at SCHED_FIFO.
+
+    Not with SCHED_RESET_ON_FORK, which would also hold for the middleware's threads: the
+    plan clients go back to ordinary scheduling themselves (see client_main).
+
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO,
+                              os.sched_param(priority))
+    except (OSError, ValueError) as err:
+        sys.exit(f'bench: --realtime {priority}: SCHED_FIFO refused ({err})')
 
 
 def main():
@@ -231,21 +277,35 @@ def main():
     parser.add_argument('--rounds', type=int, default=2)
     parser.add_argument('--depth', type=int, default=10,
                         help="the subscriber's queue depth (the node's publishers keep 10)")
+    parser.add_argument('--realtime', type=int, metavar='PRIORITY',
+                        help='node and subscriber at SCHED_FIFO PRIORITY (1-99; needs the '
+                        'privilege), plan clients at ordinary scheduling')
+    parser.add_argument('--json', metavar='FILE',
+                        help="also write every run's figures (no arrays) to FILE")
     parser.add_argument('--client', type=int, metavar='N', help=argparse.SUPPRESS)
     options = parser.parse_args()
     if options.client:
         return client_main(options.client)
+    prefix = ()
+    if options.realtime:
+        fifo(options.realtime)
+        prefix = ('chrt', '-f', str(options.realtime))
 
     work = tempfile.mkdtemp(prefix='orient_traj_load_')
     load_before = os.getloadavg()
     rclpy.init()
     try:
         unloaded, loaded = load_rounds(options.rate, options.duration, options.clients,
-                                       options.threads, options.rounds, work, options.depth)
+                                       options.threads, options.rounds, work, options.depth,
+                                       prefix)
     finally:
         rclpy.try_shutdown()
         shutil.rmtree(work, ignore_errors=True)
     load_after = os.getloadavg()
+    if options.json:
+        with open(options.json, 'w') as out:
+            json.dump({name: [summary(f) for f in runs]
+                       for name, runs in (('unloaded', unloaded), ('loaded', loaded))}, out)
 
     expected = unloaded[0]['expected']
     how = 'threads of one other process' if options.threads else 'separate processes'
@@ -253,7 +313,9 @@ def main():
           f'({expected} samples each) to a subscriber in another process; {options.rounds} '
           f'round(s) of unloaded then loaded; {options.clients} ~/plan clients as {how}, '
           f'each plan {expected} poses; {os.cpu_count()} cores, load average '
-          f'{load_before[0]:.2f} before, {load_after[0]:.2f} after')
+          f'{load_before[0]:.2f} before, {load_after[0]:.2f} after; scheduling: '
+          + (f'node and subscriber SCHED_FIFO {options.realtime}, clients ordinary'
+             if options.realtime else 'all ordinary'))
     for number, (plain, busy) in enumerate(zip(unloaded, loaded), 1):
         print(f'  round {number} unloaded: {describe(plain)}')
         print(f'  round {number} loaded:   {describe(busy)}')

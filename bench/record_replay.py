@@ -27,18 +27,19 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 CLI = os.path.join(os.path.dirname(sys.executable), 'orient-traj')
 
 
-def node_run(rate, duration, record_dir, during=contextlib.nullcontext, depth=10):
+def node_run(rate, duration, record_dir, during=contextlib.nullcontext, depth=10, prefix=()):
     """
     Stream one run from a fresh node process; return its figures and the node's log.
 
     ``during(process)`` gives a context manager entered around the streaming (e.g. a
-    load on the node); `depth` is the subscriptions' queue depth.
+    load on the node); `depth` is the subscriptions' queue depth; `prefix` goes before
+    the node's command (e.g. ``('chrt', '-f', '50')``).
 
     """
     ros_args = ['-p', f'rate:={rate}', '-p', f'duration:={duration}']
     if record_dir:
         ros_args += ['-p', f'record_dir:={record_dir}']
-    process = subprocess.Popen([stream.NODE, '--ros-args', *ros_args],
+    process = subprocess.Popen([*prefix, stream.NODE, '--ros-args', *ros_args],
                                stderr=subprocess.PIPE, text=True)
     node = rclpy.create_node('orient_traj_record_bench')
     executor = SingleThreadedExecutor()
@@ -52,7 +53,7 @@ def node_run(rate, duration, record_dir, during=contextlib.nullcontext, depth=10
         process.send_signal(signal.SIGINT)
         figures['exit'] = process.wait(timeout=20)
         figures['log'] = [line.split(': ', 1)[1] for line in process.stderr.read().splitlines()
-                          if 'run 1 ' in line and ': ' in line]
+                          if ('run 1 ' in line or 'real-time' in line) and ': ' in line]
         executor.shutdown()
         node.destroy_node()
     return figures

@@ -5,6 +5,7 @@
 # node-side share of it, timed in this process).
 #     .venv/bin/python bench/stream.py [--rate 1000] [--duration 10]
 import argparse
+import gc
 import os
 import random
 import signal
@@ -18,7 +19,8 @@ import numpy as np
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-import rclpy  # noqa: E402  (after the ROS environment above)
+from orient_traj.ros.messages import Schedule  # noqa: E402,I100  (after the ROS environment)
+import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -50,6 +52,23 @@ def call(client, request, executor, timeout=10.0):
     return future.result()
 
 
+def gaps(stamps, rate):
+    """
+    Return ``(sample, count)`` of each run of samples missing between two received ones.
+
+    `sample` counts from the first stamp received. What a run lost and is not in these
+    was lost before the first sample received or after the last one.
+
+    """
+    received = np.array(sorted(set(stamps)), dtype=np.int64)
+    if len(received) < 2:
+        return []
+    offsets = Schedule(0, rate).stamp(np.arange(len(received) + 10**6))
+    numbers = np.searchsorted(offsets, received - received[0])
+    steps = np.diff(numbers)
+    return [(int(numbers[k]) + 1, int(steps[k]) - 1) for k in np.flatnonzero(steps > 1)]
+
+
 def stream_bench(node, executor, process, rate, duration, depth=10):
     """
     Stream one run and return the figures.
@@ -79,14 +98,23 @@ def stream_bench(node, executor, process, rate, duration, depth=10):
     wait_for(lambda: start.service_is_ready() and all(
         s.get_publisher_count() for s in subscriptions), executor, 20.0, 'the node')
     expected = round(duration * rate) + 1
-    cpu0, wall0 = cpu_seconds(process.pid), time.monotonic()
-    answer = call(start, Trigger.Request(), executor)
-    if not answer.success:
-        sys.exit(f'bench: ~/start refused: {answer.message}')
-    wait_for(lambda: all(len(s) >= expected for s in stamps.values()) or
-             time.monotonic() > wall0 + duration * 1.5 + 3.0, executor, duration * 2 + 10,
-             'the samples')
-    cpu = (cpu_seconds(process.pid) - cpu0) / (time.monotonic() - wall0)
+    # This process's own garbage collections (20 ms and more, with all of rclpy loaded)
+    # would count as the node's late samples: none while the stream runs.
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        cpu0, wall0 = cpu_seconds(process.pid), time.monotonic()
+        answer = call(start, Trigger.Request(), executor)
+        if not answer.success:
+            sys.exit(f'bench: ~/start refused: {answer.message}')
+        wait_for(lambda: all(len(s) >= expected for s in stamps.values()) or
+                 time.monotonic() > wall0 + duration * 1.5 + 3.0, executor,
+                 duration * 2 + 10, 'the samples')
+        cpu = (cpu_seconds(process.pid) - cpu0) / (time.monotonic() - wall0)
+    finally:
+        gc.enable()
+        gc.unfreeze()
     pose = np.array(arrivals['pose'], dtype=np.int64)
     intervals = np.diff(pose) / 1e6
     span = (pose[-1] - pose[0]) / 1e9
@@ -94,6 +122,7 @@ def stream_bench(node, executor, process, rate, duration, depth=10):
     return {
         'expected': expected,
         'lost': {t: expected - len(set(stamps[t])) for t in TOPICS},
+        'gaps': {t: gaps(stamps[t], rate) for t in TOPICS},
         'stamp_steps_ns': sorted({int(d) for d in np.diff(stamps['pose'])})[:4],
         'span_error_pct': 100 * abs(span - planned) / planned,
         'p50_ms': float(np.percentile(intervals, 50)),

@@ -1,7 +1,9 @@
 """Helpers shared by several test modules: a batch of CLI runs, a bag recorded by the node."""
+import contextlib
 import json
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -78,3 +80,36 @@ def wait(condition, what, timeout=20.0, poll=0.01):
     while not condition():
         assert time.monotonic() < deadline, f'timed out waiting for {what}'
         time.sleep(poll)
+
+
+def fifo_allowed(priority):
+    """Return whether ``chrt -f PRIORITY`` can start a process here (root or CAP_SYS_NICE)."""
+    chrt = shutil.which('chrt')
+    return chrt is not None and subprocess.run(
+        [chrt, '-f', str(priority), 'true'], capture_output=True).returncode == 0
+
+
+@contextlib.contextmanager
+def spun_client(name):
+    """
+    Initialise rclpy and yield a node of `name` spun in the background; shut all down after.
+
+    Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663), so the
+    spinner stops first.
+
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from orient_traj.ros.spinning import Spinner
+    rclpy.init()
+    node = rclpy.create_node(name)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = Spinner(executor)
+    try:
+        yield node
+    finally:
+        spinner.stop()
+        node.destroy_node()
+        rclpy.try_shutdown()

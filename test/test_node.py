@@ -8,7 +8,7 @@ from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
-from orient_traj.ros import messages, params
+from orient_traj.ros import messages, node as node_module, params
 from orient_traj.ros.messages import Schedule
 from orient_traj.ros.node import LATCHED_QOS, OrientTrajNode, RunError, StartupError
 from orient_traj.ros.spinning import Spinner
@@ -347,6 +347,41 @@ def test_a_once_run_streams_every_sample_stamped_exactly(harness):
                                 for p in path.poses], quats, atol=1e-15)
     time.sleep(0.1)
     assert h.count_of('pose') == 31, 'a once run publishes nothing after the goal'
+
+
+def test_a_run_held_up_sends_its_backlog_paced_not_in_one_burst(harness):
+    # The middleware once held a write for 300 ms here (bench/load.py): sample 50's
+    # publish is held as long, and the 300 samples due meanwhile must follow in bursts of
+    # BURST at CATCH_UP times the rate, each with its own stamp, none lost.
+    rate, hold_s, held_at = 1000.0, 0.3, 50
+    values = {'duration': 1.0, 'rate': rate}
+    h = harness(**values)
+    sent, publish = [], h.node._publish
+
+    def held_publish(topic, data, stamp_ns):
+        if topic == 'pose':
+            if len(sent) == held_at:
+                time.sleep(hold_s)
+            sent.append(time.monotonic_ns())
+        publish(topic, data, stamp_ns)
+    h.node._publish = held_publish
+    run = h.run_once(1001)
+    _, _, start_ns = check_run(h, run, values, 1001)
+
+    sent = np.array(sent)
+    after = sent[held_at + 1:]
+    burst, pace_ns = node_module.BURST, 1e9 * node_module.BURST / (node_module.CATCH_UP * rate)
+    # At most two bursts in any pause: without pacing, the whole backlog left within ~10 ms.
+    in_window = np.searchsorted(after, after + pace_ns * 0.9) - np.arange(len(after))
+    assert in_window.max() <= 2 * burst
+    # ... and at CATCH_UP x the rate, the backlog (hold_s * rate samples) is gone after
+    # about hold_s / (CATCH_UP - 1); by three times that, samples leave on schedule again.
+    caught_up = sent[held_at] + 3 * 1e9 * hold_s / (node_module.CATCH_UP - 1)
+    on_time = sent - (start_ns + np.arange(1001) * 1e9 / rate)  # the node's clock is
+    # the system clock and sent is monotonic: compare lateness with the first sample's.
+    lateness = on_time - on_time[0]
+    assert lateness[held_at + 1] > 0.8 * hold_s * 1e9
+    assert np.all(lateness[sent > caught_up] < 20e6)
 
 
 def test_a_late_subscriber_still_gets_path_and_markers(harness):

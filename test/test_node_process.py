@@ -11,17 +11,14 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
-from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import wait as support_wait
+from support import spun_client, wait as support_wait
 import yaml
 
 NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
@@ -33,16 +30,8 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 @pytest.fixture(scope='module')
 def client():
-    rclpy.init()
-    node = rclpy.create_node('test_process_client')
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = Spinner(executor)
-    yield node
-    # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
-    spinner.stop()
-    node.destroy_node()
-    rclpy.try_shutdown()
+    with spun_client('test_process_client') as node:
+        yield node
 
 
 wait = functools.partial(support_wait, timeout=20.0, poll=0.02)

@@ -3,6 +3,7 @@ import os
 import sys
 import tempfile
 import threading
+import time
 
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
 from nav_msgs.msg import Path
@@ -10,7 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.writer import Recorder
-from orient_traj.ros import arguments, messages, params, spinning
+from orient_traj.ros import arguments, messages, params, realtime, spinning
 from orient_traj.ros.plan_server import PlanServer
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -47,11 +48,21 @@ STREAMED = ('pose', 'orientation', 'twist')
 # Time from ~/start to sample 0, so that the path, the markers and the streaming thread's
 # start-up do not make the first samples late.
 LEAD_NS = 20_000_000
+# A run that fell behind (Fast DDS holds a write for 260-340 ms here in about one run
+# in six, blocked in its transport's lock; or the machine stalled)
+# sends its backlog BURST samples at a time, CATCH_UP times faster than the rate, until
+# it is on schedule again. All at once, hundreds of samples overflow the transport's
+# queues, and with keep-last-10 the middleware cannot resend what it dropped. Stamps stay
+# those of the schedule; a simulated clock's jumps are followed at once, as before.
+BURST = 10
+CATCH_UP = 4
 # How long the streaming thread waits on a simulated clock before looking again; every
 # /clock update wakes it sooner.
 SIM_POLL_S = 0.1
 # How often the main loop looks whether a signal has shut the context down, s.
 SPIN_CHECK_S = 0.1
+# How long the node waits at start for its ~/plan helper process to offer the service, s.
+PLAN_READY_TIMEOUT_S = 20.0
 
 
 class StartupError(Exception):
@@ -148,17 +159,34 @@ class OrientTrajNode(Node):
             JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
                           on_clock_change=True),
             post_callback=self._clock_callback)
+        self._wait_for_plan_server()
         values = self.values()
         self.get_logger().info(
             f'ready: {values["method"]}/{values["profile"]} from {values["start"]} to '
             f'{values["goal"]}, {values["duration"]:g} s at {values["rate"]:g} Hz, mode '
             f'{values["mode"]}' + ('' if values['autostart'] else '; call ~/start to stream'))
+        policy = realtime.describe()
+        if policy is not None:
+            self.get_logger().info(f'real-time: streaming at {policy}; ~/plan answered at '
+                                   'ordinary scheduling')
         if values['autostart']:
             if self._clock_missing():
                 self._waiting_for_clock = True
                 self.get_logger().info('use_sim_time: autostart waits for the first /clock')
             else:
                 self.start_run()
+
+    def _wait_for_plan_server(self):
+        # "ready" means ~/plan too (see PlanServer.wait_ready).
+        deadline = time.monotonic() + PLAN_READY_TIMEOUT_S
+        while not self._plan_server.wait_ready(0.1):
+            if not (self.context.ok() and self._plan_server.is_alive()):
+                return
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f'the ~/plan helper is not ready after {PLAN_READY_TIMEOUT_S:g} s; '
+                    'going on without waiting for it')
+                return
 
     # -- parameters -------------------------------------------------------------------
 
@@ -391,6 +419,9 @@ class OrientTrajNode(Node):
         clock = self.get_clock()
         schedule, count, total = run.schedule, run.count, run.total
         pingpong = run.values['mode'] == 'pingpong'
+        # Behind schedule by more than a burst, the backlog goes out a burst at a time,
+        # CATCH_UP times faster than the rate (see CATCH_UP).
+        pause_s = BURST / (CATCH_UP * run.values['rate'])
         j = 0
         while run.end is None:
             run.wake.clear()
@@ -400,6 +431,9 @@ class OrientTrajNode(Node):
                 last = min(last, total - 1)
             if last > j:
                 run.late += 1
+            catching_up = last - j >= BURST and not clock.ros_time_is_active
+            if catching_up:
+                last = j + BURST - 1
             while j <= last:
                 cycle, i = divmod(j, count)
                 rows = run.backward if pingpong and cycle % 2 else run.forward
@@ -411,7 +445,9 @@ class OrientTrajNode(Node):
             if j == total:
                 run.end = 'completed'
                 return
-            if clock.ros_time_is_active:
+            if catching_up:
+                timeout = pause_s
+            elif clock.ros_time_is_active:
                 timeout = SIM_POLL_S
             else:
                 timeout = (schedule.stamp(j) - clock.now().nanoseconds) / NS_PER_S

@@ -6,7 +6,8 @@ for 1,000 poses and 50 ms for 10,000, during which the node's streaming thread c
 publish. So the node starts `PlanServer`, a child process with a small node of its own
 (``<node name>_plan``) that offers the service under the node's resolved ``~/plan`` name
 and gets every accepted parameter set through a pipe. The child ends when the pipe closes:
-when the node is destroyed, and also when the node's process dies however it dies.
+when the node is destroyed, and also when the node's process dies however it dies. It runs
+at ordinary scheduling even when the node runs at a real-time policy.
 
 """
 import multiprocessing
@@ -18,7 +19,7 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.errors import fail
-from orient_traj.ros import messages, params
+from orient_traj.ros import messages, params, realtime
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -119,6 +120,33 @@ class PlanServer:
         child.close()
         self._lock = threading.Lock()
         self._sent = 0
+        self._ready = False
+
+    def wait_ready(self, timeout):
+        """
+        Wait until the child offers the service, at most `timeout` s; return whether it does.
+
+        The node says it is ready only after this, so that ~/plan answers from then on,
+        and its first run does not share the start-up of the child's middleware.
+
+        """
+        with self._lock:
+            deadline = time.monotonic() + timeout
+            try:
+                while not self._ready and self._conn.poll(max(0.0, deadline - time.monotonic())):
+                    self._take(self._conn.recv())
+            except (EOFError, OSError):
+                pass
+            return self._ready
+
+    def is_alive(self):
+        """Return whether the child process is still running."""
+        return self._process.is_alive()
+
+    def _take(self, number):
+        # 0 is the child's "ready"; other numbers acknowledge parameter sets.
+        if number == 0:
+            self._ready = True
 
     def update(self, values):
         """
@@ -136,7 +164,9 @@ class PlanServer:
                 self._conn.send((self._sent, dict(values)))
                 # Acknowledgements of earlier sets that timed out may come first.
                 while self._conn.poll(max(0.0, deadline - time.monotonic())):
-                    if self._conn.recv() == self._sent:
+                    number = self._conn.recv()
+                    self._take(number)
+                    if number == self._sent:
                         break
             except (EOFError, OSError):
                 pass
@@ -154,9 +184,16 @@ class PlanServer:
 
 def _serve(conn, values, service_name, node_name, namespace, use_sim_time):
     """Run in the child: offer the service until the pipe closes or a signal ends it."""
+    # A node started under a real-time policy passes it on; answers must not compete
+    # with the stream (see realtime). Before rclpy.init, so the middleware's threads
+    # are made at ordinary scheduling too.
+    realtime.normal_scheduling()
     rclpy.init(args=[])
+    # Only the service: no parameter services, no /rosout (its log still reaches the
+    # console), so that the helper adds as little as it can to the domain's discovery.
     node = rclpy.create_node(node_name, namespace=namespace, parameter_overrides=[
-        Parameter('use_sim_time', value=use_sim_time)])
+        Parameter('use_sim_time', value=use_sim_time)], start_parameter_services=False,
+        enable_rosout=False)
     current = {'values': values}
 
     def callback(request, response):
@@ -176,6 +213,7 @@ def _serve(conn, values, service_name, node_name, namespace, use_sim_time):
     executor = SingleThreadedExecutor()
     node.create_service(GetPlan, service_name, callback)
     executor.add_node(node)
+    conn.send(0)  # ready: the service is offered (sent before listen() may send too)
     threading.Thread(target=listen, daemon=True).start()
     try:
         executor.spin()

@@ -189,11 +189,10 @@ def _serve(conn, values, service_name, node_name, namespace, use_sim_time):
     # are made at ordinary scheduling too.
     realtime.normal_scheduling()
     rclpy.init(args=[])
-    # Only the service: no parameter services, no /rosout (its log still reaches the
-    # console), so that the helper adds as little as it can to the domain's discovery.
+    # The service and /rosout (its refusals are logged there) only: no parameter services,
+    # so that the helper adds little to the domain's discovery.
     node = rclpy.create_node(node_name, namespace=namespace, parameter_overrides=[
-        Parameter('use_sim_time', value=use_sim_time)], start_parameter_services=False,
-        enable_rosout=False)
+        Parameter('use_sim_time', value=use_sim_time)], start_parameter_services=False)
     current = {'values': values}
 
     def callback(request, response):

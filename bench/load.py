@@ -260,8 +260,7 @@ def fifo(priority):
 
     """
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO,
-                              os.sched_param(priority))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, ValueError) as err:
         sys.exit(f'bench: --realtime {priority}: SCHED_FIFO refused ({err})')
 

@@ -19,8 +19,7 @@ import numpy as np
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-from orient_traj.ros.messages import Schedule  # noqa: E402,I100  (after the ROS environment)
-import rclpy  # noqa: E402
+import rclpy  # noqa: E402  (after the ROS environment above)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -63,8 +62,7 @@ def gaps(stamps, rate):
     received = np.array(sorted(set(stamps)), dtype=np.int64)
     if len(received) < 2:
         return []
-    offsets = Schedule(0, rate).stamp(np.arange(len(received) + 10**6))
-    numbers = np.searchsorted(offsets, received - received[0])
+    numbers = np.rint((received - received[0]) * (rate / 1e9)).astype(np.int64)
     steps = np.diff(numbers)
     return [(int(numbers[k]) + 1, int(steps[k]) - 1) for k in np.flatnonzero(steps > 1)]
 

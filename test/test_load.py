@@ -16,9 +16,10 @@ sys.path.insert(0, str(BENCH.parent))
 import load  # noqa: E402,I100
 
 RATE = 1000.0
-# In about one 10 s run in five, Fast DDS holds a write, or a delivery, for 260-340 ms
-# here, mostly 2.5-3.4 s after the run starts, at any load and scheduling (bench/load.py
-# counts it; the node's part is the paced catch-up of test_node.py). Runs are kept short
+# In about one 10 s run in six, Fast DDS holds a write, or a delivery, for 260-340 ms
+# here, mostly 2.5-3.4 s after the run starts, at any load and scheduling, seen only with
+# the ~/plan helper process up (bench/load.py counts it; the node's part is the paced
+# catch-up of test_node.py). Runs are kept short
 # of that, and what this test measures is the node under load, not that: a pair of runs
 # that shows it anyway is measured again (see held).
 DURATION = 2.5

@@ -20,16 +20,35 @@ WARMUP = RUN_SECONDS
 RSS_GROWTH = 5 * 2**20
 
 
+# A stretch of at least this many samples missing at the subscriber while the bag is
+# whole is the middleware's rare 260-340 ms hold-up (see test_load.py and the README's
+# Limits), not the node's doing: such a soak is measured again, once, and says so.
+HELD_SAMPLES = 100
+
+
+def held(found):
+    for run, (_, problems) in zip(found['runs'], found['bags']):
+        if run['lost'] and not problems and max(run['longest_gap'].values()) >= HELD_SAMPLES:
+            print(f'middleware hold-up in run {run["number"]}: longest stretch lost '
+                  f'{run["longest_gap"]}, the bag whole; measuring again')
+            return True
+    return False
+
+
 @pytest.fixture(scope='module')
 def figures(tmp_path_factory):
-    work = tmp_path_factory.mktemp('soak')
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        found = soak.soak(SECONDS, RUN_SECONDS, RATE, LOOP, WARMUP, str(work / 'bags'),
-                          str(work / 'node.log'), context=context)
-    finally:
-        rclpy.try_shutdown(context=context)
+    def measure():
+        work = tmp_path_factory.mktemp('soak')
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        try:
+            return soak.soak(SECONDS, RUN_SECONDS, RATE, LOOP, WARMUP, str(work / 'bags'),
+                             str(work / 'node.log'), context=context)
+        finally:
+            rclpy.try_shutdown(context=context)
+    found = measure()
+    if held(found):
+        found = measure()
     return found, soak.summary(found)
 
 

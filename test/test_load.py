@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 import rclpy
-from support import fifo_allowed
+from support import fifo_allowed, measured
 
 # The measurement is bench/load.py's (bench/stream.py's subscriber, the plan clients),
 # run short here; the bench prints the full figures.
@@ -21,9 +21,8 @@ RATE = 1000.0
 # the ~/plan helper process up (bench/load.py counts it; the node's part is the paced
 # catch-up of test_node.py). Runs are kept short
 # of that, and what this test measures is the node under load, not that: a pair of runs
-# that shows it anyway is measured again (see held).
+# that shows it anyway is measured again (support.measured).
 DURATION = 2.5
-HELD_SAMPLES = 100
 CLIENTS = 8
 EXPECTED = round(DURATION * RATE) + 1
 PERIOD_NS = 10**9 // int(RATE)
@@ -45,28 +44,11 @@ REALTIME_PRIORITY = 50
 REALTIME_P99_RATIO = 1.5
 
 
-def held(pair):
-    """
-    Say whether a pair of runs shows the middleware's hold-up rather than the node's doing.
-
-    Its signature: samples lost at the subscriber in one stretch of HELD_SAMPLES or more
-    between samples received, while the node's bag has every sample, exactly stamped.
-    Such a pair is measured again, once, and said so; any other loss fails.
-
-    """
-    for figures in pair:
-        reads, problems = figures['bag']
-        if figures['lost']['pose'] and not problems and any(
-                count >= HELD_SAMPLES for _, count in figures['gaps']['pose']):
-            print(f'middleware hold-up: {figures["gaps"]["pose"]} (samples, count) lost on '
-                  '~/pose, the bag whole; measuring again')
-            return True
-    return False
-
-
-def measured(measure):
-    pair = measure()
-    return measure() if held(pair) else pair
+def held_runs(pair):
+    """Give support.measured each run's loss on ~/pose, longest stretch lost, bag problems."""
+    for name, figures in zip(('unloaded', 'loaded'), pair):
+        longest = max((count for _, count in figures['gaps']['pose']), default=0)
+        yield name, figures['lost']['pose'], longest, figures['bag'][1]
 
 
 @pytest.fixture(scope='module')
@@ -79,7 +61,7 @@ def rounds(tmp_path_factory):
         finally:
             rclpy.try_shutdown()
         return unloaded[0], loaded[0]
-    return measured(measure)
+    return measured(measure, held_runs)
 
 
 @pytest.mark.parametrize('which', ['unloaded', 'loaded'])
@@ -132,7 +114,7 @@ def realtime_rounds(tmp_path_factory):
         assert done.returncode == 0, done.stderr[-3000:]
         figures = json.loads(out.read_text())
         return figures['unloaded'][0], figures['loaded'][0]
-    return measured(measure)
+    return measured(measure, held_runs)
 
 
 @pytest.mark.parametrize('which', ['unloaded', 'loaded'])

@@ -8,6 +8,7 @@ import rclpy
 # The soak is bench/soak.py's, run short here (the bench runs 10 minutes).
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'bench'))
 import soak  # noqa: E402,I100
+from support import measured  # noqa: E402
 
 SECONDS = 30.0
 RUN_SECONDS = 7.5
@@ -20,19 +21,10 @@ WARMUP = RUN_SECONDS
 RSS_GROWTH = 5 * 2**20
 
 
-# A stretch of at least this many samples missing at the subscriber while the bag is
-# whole is the middleware's rare 260-340 ms hold-up (see test_load.py and the README's
-# Limits), not the node's doing: such a soak is measured again, once, and says so.
-HELD_SAMPLES = 100
-
-
-def held(found):
+def held_runs(found):
+    """Give support.measured each run's loss, longest stretch lost and bag problems."""
     for run, (_, problems) in zip(found['runs'], found['bags']):
-        if run['lost'] and not problems and max(run['longest_gap'].values()) >= HELD_SAMPLES:
-            print(f'middleware hold-up in run {run["number"]}: longest stretch lost '
-                  f'{run["longest_gap"]}, the bag whole; measuring again')
-            return True
-    return False
+        yield f'run {run["number"]}', run['lost'], max(run['longest_gap'].values()), problems
 
 
 @pytest.fixture(scope='module')
@@ -46,9 +38,8 @@ def figures(tmp_path_factory):
                              str(work / 'node.log'), context=context)
         finally:
             rclpy.try_shutdown(context=context)
-    found = measure()
-    if held(found):
-        found = measure()
+    # A soak that shows the middleware's hold-up is measured again, once (see support).
+    found = measured(measure, held_runs)
     return found, soak.summary(found)
 
 

@@ -43,6 +43,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'bench']),
+    package_data={PACKAGE + '.ros': ['fastdds.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
@@ -51,7 +52,8 @@ setup(
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy>=1.24'],
     extras_require=EXTRAS,
-    zip_safe=True,
+    # Fast DDS is given the profile's path: the package must be files, not a zip.
+    zip_safe=False,
     maintainer='orient_traj developers',
     maintainer_email='dev@orient-traj.invalid',
     description='Orientation trajectories from any representation: plan, stream, serve, record.',

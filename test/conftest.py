@@ -2,7 +2,12 @@
 import os
 import random
 
+from orient_traj.ros import middleware
+
 # Set before any test imports rclpy: nodes of this run must not hear other runs or machines.
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# Every process of the run with the node's Fast DDS profile, as README's Limits advise for a
+# robot: a participant that joins then costs the others' sends at most a few tens of ms.
+os.environ.setdefault(middleware.VARIABLES[0], middleware.PROFILE)
 os.environ.setdefault('MPLBACKEND', 'Agg')

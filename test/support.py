@@ -82,6 +82,19 @@ def wait(condition, what, timeout=20.0, poll=0.01):
         time.sleep(poll)
 
 
+def plan_helper(pid):
+    """Return the pid of the ~/plan helper process of the node process `pid`."""
+    found = []
+    for task in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{task}/children') as listed:
+            for child in listed.read().split():
+                with open(f'/proc/{child}/cmdline', 'rb') as cmdline:
+                    if b'spawn_main' in cmdline.read():
+                        found.append(int(child))
+    assert len(found) == 1, f'node {pid} has {len(found)} ~/plan helpers'
+    return found[0]
+
+
 def fifo_allowed(priority):
     """Return whether ``chrt -f PRIORITY`` can start a process here (root or CAP_SYS_NICE)."""
     chrt = shutil.which('chrt')

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
-from support import fifo_allowed, spun_client, wait
+from support import fifo_allowed, plan_helper, spun_client, wait
 
 NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
 PRIORITY = 10
@@ -80,20 +80,6 @@ def threads(pid):
             for t in os.listdir(f'/proc/{pid}/task')]
 
 
-def children(pid):
-    """Return the pids of the child processes of process `pid`."""
-    found = []
-    for task in os.listdir(f'/proc/{pid}/task'):
-        with open(f'/proc/{pid}/task/{task}/children') as listed:
-            found += [int(child) for child in listed.read().split()]
-    return found
-
-
-def command(pid):
-    with open(f'/proc/{pid}/cmdline', 'rb') as cmdline:
-        return cmdline.read().replace(b'\0', b' ').decode()
-
-
 @pytest.fixture
 def client():
     with spun_client('test_realtime_client') as node:
@@ -128,9 +114,7 @@ def test_node_streams_at_its_policy_and_plans_at_ordinary_scheduling(client):
         # Every thread of the node (streaming, executor, middleware) at the policy it was
         # started with; the ~/plan helper, and every thread of it, at ordinary scheduling.
         assert set(threads(node.pid)) == {(os.SCHED_FIFO, PRIORITY)}
-        helpers = [pid for pid in children(node.pid) if 'spawn_main' in command(pid)]
-        assert len(helpers) == 1
-        assert set(threads(helpers[0])) == {(os.SCHED_OTHER, 0)}
+        assert set(threads(plan_helper(node.pid))) == {(os.SCHED_OTHER, 0)}
 
         assert answer(client, Trigger, 'start', Trigger.Request()).success
         wait(lambda: len(stamps) >= expected, 'the samples')

@@ -11,7 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.writer import Recorder
-from orient_traj.ros import arguments, messages, params, realtime, spinning
+from orient_traj.ros import arguments, messages, middleware, params, realtime, spinning
 from orient_traj.ros.plan_server import PlanServer
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -48,12 +48,12 @@ STREAMED = ('pose', 'orientation', 'twist')
 # Time from ~/start to sample 0, so that the path, the markers and the streaming thread's
 # start-up do not make the first samples late.
 LEAD_NS = 20_000_000
-# A run that fell behind (Fast DDS holds a write for 260-340 ms here in about one run
-# in six, blocked in its transport's lock; or the machine stalled)
-# sends its backlog BURST samples at a time, CATCH_UP times faster than the rate, until
-# it is on schedule again. All at once, hundreds of samples overflow the transport's
-# queues, and with keep-last-10 the middleware cannot resend what it dropped. Stamps stay
-# those of the schedule; a simulated clock's jumps are followed at once, as before.
+# A run that fell behind (Fast DDS held a write while it opened another participant's
+# shared-memory port, see `middleware`; or the machine stalled) sends its backlog BURST
+# samples at a time, CATCH_UP times faster than the rate, until it is on schedule again.
+# All at once, hundreds of samples overflow the transport's queues, and with keep-last-10
+# the middleware cannot resend what it dropped. Stamps stay those of the schedule; a
+# simulated clock's jumps are followed at once, as before.
 BURST = 10
 CATCH_UP = 4
 # How long the streaming thread waits on a simulated clock before looking again; every
@@ -502,6 +502,9 @@ def main(args=None):
     argv = sys.argv if args is None else args
     try:
         shared = arguments.check(argv)
+        # Before rclpy.init: Fast DDS reads its profile once, and the ~/plan helper
+        # inherits the choice.
+        said = middleware.use_profile()
         _init(argv)
     except ot.OrientationError as err:
         print(f'orient_traj_node: {err}', file=sys.stderr)
@@ -510,6 +513,8 @@ def main(args=None):
         # What arguments.check does not foresee: rcl's message, without its trace.
         print(f'orient_traj_node: {str(err).split(", at ")[0]}', file=sys.stderr)
         return 2
+    if said is not None:
+        rclpy.logging.get_logger(NODE_NAME).info(said)
     node = executor = None
     status = 0
     try:

@@ -1,0 +1,202 @@
+"""The node's Fast DDS profile: when it is used, that Fast DDS obeys it, what it cuts (issue 5)."""
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+from orient_traj.ros import middleware
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+from support import NODE, plan_helper, spun_client, wait
+
+VARIABLE = middleware.VARIABLES[0]
+# How long the listeners' wake-ups are counted, s.
+COUNTED_S = 1.5
+# A participant that lives this long, s: long enough for what it does to the others after
+# discovery (the first sends to its ports came up to 3 s after it joined).
+PARTICIPANT = ('import sys, time, rclpy; rclpy.init(); '
+               'node = rclpy.create_node(sys.argv[1]); time.sleep(float(sys.argv[2]))')
+
+
+def environment(profile):
+    """Return this process's environment with Fast DDS's profile variables set to `profile`."""
+    env = {name: value for name, value in os.environ.items()
+           if name not in middleware.VARIABLES}
+    if profile is not None:
+        env[VARIABLE] = profile
+    return env
+
+
+# -- when the node gives itself the profile ------------------------------------------
+
+
+def test_the_profile_is_used_when_none_is_chosen(tmp_path):
+    environ = {}
+    said = middleware.use_profile(environ, str(tmp_path))
+    assert environ == {VARIABLE: middleware.PROFILE}
+    assert said == (f'middleware: Fast DDS profile {middleware.PROFILE} (shared-memory ports '
+                    f'health-checked in {middleware.health_check_ms()} ms, not 1000 ms)')
+
+
+@pytest.mark.parametrize('variable', middleware.VARIABLES)
+def test_a_profile_of_the_users_is_left_alone(variable, tmp_path):
+    environ = {variable: '/etc/robot/fastdds.xml'}
+    said = middleware.use_profile(environ, str(tmp_path))
+    assert environ == {variable: '/etc/robot/fastdds.xml'}
+    assert said == (f"middleware: {variable} is set ('/etc/robot/fastdds.xml'), so Fast DDS "
+                    "uses that profile, not orient_traj's")
+
+
+def test_a_profile_in_the_working_directory_is_left_alone(tmp_path):
+    (tmp_path / middleware.WORKING_DIRECTORY_PROFILE).write_text('<profiles/>')
+    environ = {}
+    said = middleware.use_profile(environ, str(tmp_path))
+    assert environ == {}
+    assert said == (f'middleware: Fast DDS uses {middleware.WORKING_DIRECTORY_PROFILE} from '
+                    f"{tmp_path}, not orient_traj's profile")
+    # ... unless Fast DDS is told to skip that file.
+    environ = {'SKIP_DEFAULT_XML_FILE': '1'}
+    middleware.use_profile(environ, str(tmp_path))
+    assert environ[VARIABLE] == middleware.PROFILE
+
+
+@pytest.mark.parametrize('rmw, used', [
+    ('', True), ('rmw_fastrtps_cpp', True), ('rmw_fastrtps_dynamic_cpp', True),
+    ('rmw_cyclonedds_cpp', False), ('rmw_connextdds', False)])
+def test_only_fast_dds_is_given_the_profile(rmw, used, tmp_path):
+    environ = {'RMW_IMPLEMENTATION': rmw}
+    said = middleware.use_profile(environ, str(tmp_path))
+    assert (VARIABLE in environ) == used
+    assert (said is not None) == used
+
+
+# -- what Fast DDS does with it --------------------------------------------------------
+
+
+def listener_wakes(pid, seconds=COUNTED_S):
+    """
+    Count the wake-ups of each Fast DDS shared-memory listener thread of `pid` in `seconds`.
+
+    An idle listener wakes once every third of its port's health-check time, to show that
+    it is alive (``port_wait_timeout_ms`` in Fast DDS's SharedMemGlobal.hpp): with the
+    default 1000 ms, 4 or 5 times in 1.5 s; with orient_traj's 150 ms, 30 times.
+
+    """
+    def switches():
+        found = {}
+        for task in os.listdir(f'/proc/{pid}/task'):
+            try:
+                with open(f'/proc/{pid}/task/{task}/comm') as comm:
+                    name = comm.read().strip()
+                if name.startswith('dds.shm.') and name != 'dds.shm.wdog':
+                    with open(f'/proc/{pid}/task/{task}/status') as status:
+                        found[task] = int(next(line for line in status if line.startswith(
+                            'voluntary_ctxt_switches')).split()[1])
+            except OSError:
+                pass  # a thread that ended meanwhile
+        return found
+
+    wait(switches, f'the shared-memory listeners of process {pid}')
+    before = switches()
+    time.sleep(seconds)
+    after = switches()
+    return [after[task] - before[task] for task in before if task in after]
+
+
+def expected_wakes(health_check_ms, seconds=COUNTED_S):
+    return seconds / (health_check_ms / 3 / 1000)
+
+
+@pytest.mark.parametrize('profile', [middleware.PROFILE, None])
+def test_fast_dds_checks_the_ports_as_the_profile_says(profile):
+    participant = subprocess.Popen([sys.executable, '-c', PARTICIPANT, 'probe', '30'],
+                                   env=environment(profile))
+    try:
+        wakes = listener_wakes(participant.pid)
+    finally:
+        participant.kill()
+        participant.wait()
+    assert wakes
+    if profile is None:
+        # Fast DDS's default (1000 ms): a listener wakes about 4.5 times, more only when
+        # data comes.
+        assert max(wakes) <= 10, wakes
+    else:
+        assert min(wakes) >= expected_wakes(middleware.health_check_ms()) / 2, wakes
+
+
+def test_the_node_and_its_plan_helper_use_the_profile():
+    node = subprocess.Popen([NODE], env=environment(None), stderr=subprocess.PIPE, text=True)
+    try:
+        node_wakes = listener_wakes(node.pid)
+        helper = []
+        wait(lambda: helper.append(plan_helper(node.pid)) is None, 'the ~/plan helper')
+        helper_wakes = listener_wakes(helper[0])
+    finally:
+        node.send_signal(signal.SIGINT)
+        status = node.wait(timeout=20)
+    log = node.stderr.read()
+    assert status == 0, log
+    least = expected_wakes(middleware.health_check_ms()) / 2
+    assert node_wakes and min(node_wakes) >= least, node_wakes
+    assert helper_wakes and min(helper_wakes) >= least, helper_wakes
+    assert f'middleware: Fast DDS profile {middleware.PROFILE} (' in log
+
+
+# -- the stall it cuts -----------------------------------------------------------------
+
+
+def test_participants_that_join_do_not_hold_up_the_stream():
+    # Without the profile, the first send to a new participant's shared-memory port held
+    # every send of the sender for 333 ms, about once for every two participants that
+    # joined: here that stalled the node's stream (and the subscriber's acknowledgements)
+    # 334 ms, 7 times for 10 participants. Six participants, each with the profile, as every
+    # process on the host should have it (README, Limits); the test process too.
+    rate, joining, lifetime = 1000.0, 6, 4.0
+    arrivals, stamps = [], []
+
+    def received(data):
+        arrivals.append(time.monotonic_ns())
+        sec, nanosec = struct.unpack_from('<iI', data, 4)
+        stamps.append(sec * 10**9 + nanosec)
+
+    with spun_client('test_middleware_client') as client:
+        client.create_subscription(PoseStamped, '/orient_traj/pose', received,
+                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+                                   raw=True)
+        node = subprocess.Popen([NODE, '--ros-args', '-p', f'rate:={rate}', '-p', 'mode:=loop'],
+                                env=environment(middleware.PROFILE), stderr=subprocess.PIPE,
+                                text=True)
+        participants = []
+        try:
+            start = client.create_client(Trigger, '/orient_traj/start')
+            wait(start.service_is_ready, '~/start')
+            future = start.call_async(Trigger.Request())
+            wait(future.done, 'the answer of ~/start')
+            assert future.result().success, future.result().message
+            wait(lambda: stamps, 'the first sample')
+            for number in range(joining):
+                participants.append(subprocess.Popen(
+                    [sys.executable, '-c', PARTICIPANT, f'joining_{number}', str(lifetime)],
+                    env=environment(middleware.PROFILE)))
+                time.sleep(1.0)
+            for participant in participants:
+                assert participant.wait(timeout=60) == 0
+            time.sleep(0.5)
+        finally:
+            for participant in participants:
+                participant.kill()
+            node.send_signal(signal.SIGINT)
+            status = node.wait(timeout=20)
+            streamed = len(stamps)
+    assert status == 0, node.stderr.read()
+    assert streamed > (joining - 1 + lifetime) * rate  # streamed while they joined and lived
+    steps = np.diff(np.array(stamps[:streamed]))
+    assert np.all(steps == round(10**9 / rate)), f'{np.count_nonzero(steps != 10**6)} steps off'
+    longest_ms = np.diff(np.array(arrivals[:streamed])).max() / 1e6
+    assert longest_ms < 200, f'the stream stalled {longest_ms:.0f} ms'

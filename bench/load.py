@@ -9,9 +9,11 @@
 # trajectory, i.e. the streamed run: round(duration*rate)+1 poses.
 # --realtime P runs the node under `chrt -f P` (see orient_traj/ros/realtime.py) and this
 # process's subscriber at SCHED_FIFO P too, as a robot's controller would be; the plan
-# clients go back to ordinary scheduling.
+# clients go back to ordinary scheduling.  Every process uses the node's Fast DDS profile
+# (orient_traj/ros/middleware.py); --default-middleware gives them all Fast DDS's defaults
+# instead, to compare.
 #     .venv/bin/python bench/load.py [--rate 1000] [--duration 10] [--clients 8] [--rounds 2]
-#                                    [--threads] [--realtime 50]
+#                                    [--threads] [--realtime 50] [--default-middleware]
 import argparse
 import contextlib
 import json
@@ -29,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import record_replay  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
 import soak  # noqa: E402
 
-from orient_traj.ros import realtime  # noqa: E402,I100,I202
+from orient_traj.ros import middleware, realtime  # noqa: E402,I100,I202
 import rclpy  # noqa: E402
 
 
@@ -281,6 +283,8 @@ def main():
                         'privilege), plan clients at ordinary scheduling')
     parser.add_argument('--json', metavar='FILE',
                         help="also write every run's figures (no arrays) to FILE")
+    parser.add_argument('--default-middleware', action='store_true',
+                        help="every process with Fast DDS's defaults, not the node's profile")
     parser.add_argument('--client', type=int, metavar='N', help=argparse.SUPPRESS)
     options = parser.parse_args()
     if options.client:
@@ -291,6 +295,14 @@ def main():
         prefix = ('chrt', '-f', str(options.realtime))
 
     work = tempfile.mkdtemp(prefix='orient_traj_load_')
+    if options.default_middleware:
+        # A profile that changes nothing (not the default one): Fast DDS's defaults, and
+        # the node leaves it be.
+        defaults = os.path.join(work, 'fastdds_defaults.xml')
+        with open(defaults, 'w') as out:
+            out.write('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">'
+                      '<participant profile_name="unused"><rtps/></participant></profiles>\n')
+        os.environ[middleware.VARIABLES[0]] = defaults
     load_before = os.getloadavg()
     rclpy.init()
     try:
@@ -314,7 +326,8 @@ def main():
           f'each plan {expected} poses; {os.cpu_count()} cores, load average '
           f'{load_before[0]:.2f} before, {load_after[0]:.2f} after; scheduling: '
           + (f'node and subscriber SCHED_FIFO {options.realtime}, clients ordinary'
-             if options.realtime else 'all ordinary'))
+             if options.realtime else 'all ordinary') + '; Fast DDS: '
+          + ('defaults' if options.default_middleware else "the node's profile"))
     for number, (plain, busy) in enumerate(zip(unloaded, loaded), 1):
         print(f'  round {number} unloaded: {describe(plain)}')
         print(f'  round {number} loaded:   {describe(busy)}')

@@ -51,11 +51,12 @@ def node_run(rate, duration, record_dir, during=contextlib.nullcontext, depth=10
         time.sleep(1.0)
     finally:
         process.send_signal(signal.SIGINT)
-        figures['exit'] = process.wait(timeout=20)
-        figures['log'] = [line.split(': ', 1)[1] for line in process.stderr.read().splitlines()
-                          if ('run 1 ' in line or 'real-time' in line) and ': ' in line]
+        status = process.wait(timeout=20)
+        log = [line.split(': ', 1)[1] for line in process.stderr.read().splitlines()
+               if ('run 1 ' in line or 'real-time' in line) and ': ' in line]
         executor.shutdown()
         node.destroy_node()
+    figures.update(exit=status, log=log)
     return figures
 
 

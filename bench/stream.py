@@ -15,9 +15,13 @@ import sys
 import time
 
 import numpy as np
+from orient_traj.ros import middleware
 
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# Every process of the bench (and the node it starts) with the node's Fast DDS profile,
+# as README's Limits advise (orient_traj/ros/middleware.py).
+os.environ.setdefault(middleware.VARIABLES[0], middleware.PROFILE)
 
 import rclpy  # noqa: E402  (after the ROS environment above)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -126,26 +126,3 @@ def spun_client(name):
         spinner.stop()
         node.destroy_node()
         rclpy.try_shutdown()
-
-
-# A stretch of at least this many samples missing at the subscriber while the node's bag
-# is whole is the middleware's rare 260-340 ms hold-up (README, Limits), not the node's
-# doing.
-HELD_SAMPLES = 100
-
-
-def measured(measure, runs):
-    """
-    Return ``measure()``, measured once more (and said so) if a run shows that hold-up.
-
-    ``runs(result)`` gives ``(label, lost, longest stretch lost, bag problems)`` for each
-    run of the result; any other loss is left for the tests to fail on.
-
-    """
-    result = measure()
-    for label, lost, longest, problems in runs(result):
-        if lost and not problems and longest >= HELD_SAMPLES:
-            print(f'middleware hold-up in {label}: {longest} samples lost in one stretch, '
-                  'the bag whole; measuring again')
-            return measure()
-    return result

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 import rclpy
-from support import fifo_allowed, measured
+from support import fifo_allowed
 
 # The measurement is bench/load.py's (bench/stream.py's subscriber, the plan clients),
 # run short here; the bench prints the full figures.
@@ -16,12 +16,9 @@ sys.path.insert(0, str(BENCH.parent))
 import load  # noqa: E402,I100
 
 RATE = 1000.0
-# In about one 10 s run in six, Fast DDS holds a write, or a delivery, for 260-340 ms
-# here, mostly 2.5-3.4 s after the run starts, at any load and scheduling, seen only with
-# the ~/plan helper process up (bench/load.py counts it; the node's part is the paced
-# catch-up of test_node.py). Runs are kept short
-# of that, and what this test measures is the node under load, not that: a pair of runs
-# that shows it anyway is measured again (support.measured).
+# Every process here has the node's Fast DDS profile (conftest.py): without it, each
+# client that joins may hold the node's sends, or this process's deliveries, for 333 ms
+# (README, Limits; test_middleware.py).
 DURATION = 2.5
 CLIENTS = 8
 EXPECTED = round(DURATION * RATE) + 1
@@ -44,24 +41,15 @@ REALTIME_PRIORITY = 50
 REALTIME_P99_RATIO = 1.5
 
 
-def held_runs(pair):
-    """Give support.measured each run's loss on ~/pose, longest stretch lost, bag problems."""
-    for name, figures in zip(('unloaded', 'loaded'), pair):
-        longest = max((count for _, count in figures['gaps']['pose']), default=0)
-        yield name, figures['lost']['pose'], longest, figures['bag'][1]
-
-
 @pytest.fixture(scope='module')
 def rounds(tmp_path_factory):
-    def measure():
-        rclpy.init()
-        try:
-            unloaded, loaded = load.load_rounds(RATE, DURATION, CLIENTS, True, 1,
-                                                str(tmp_path_factory.mktemp('load')), DEPTH)
-        finally:
-            rclpy.try_shutdown()
-        return unloaded[0], loaded[0]
-    return measured(measure, held_runs)
+    rclpy.init()
+    try:
+        unloaded, loaded = load.load_rounds(RATE, DURATION, CLIENTS, True, 1,
+                                            str(tmp_path_factory.mktemp('load')), DEPTH)
+    finally:
+        rclpy.try_shutdown()
+    return unloaded[0], loaded[0]
 
 
 @pytest.mark.parametrize('which', ['unloaded', 'loaded'])
@@ -104,17 +92,15 @@ def realtime_rounds(tmp_path_factory):
     if not fifo_allowed(REALTIME_PRIORITY):
         pytest.skip('chrt -f is missing or SCHED_FIFO is not permitted here')
 
-    def measure():
-        out = tmp_path_factory.mktemp('load_realtime') / 'figures.json'
-        # The bench in a process of its own: it puts itself (the subscriber) at SCHED_FIFO.
-        done = subprocess.run(
-            [sys.executable, str(BENCH), '--realtime', str(REALTIME_PRIORITY), '--duration',
-             str(DURATION), '--rounds', '1', '--clients', str(CLIENTS), '--depth',
-             str(DEPTH), '--json', str(out)], capture_output=True, text=True, timeout=300)
-        assert done.returncode == 0, done.stderr[-3000:]
-        figures = json.loads(out.read_text())
-        return figures['unloaded'][0], figures['loaded'][0]
-    return measured(measure, held_runs)
+    out = tmp_path_factory.mktemp('load_realtime') / 'figures.json'
+    # The bench in a process of its own: it puts itself (the subscriber) at SCHED_FIFO.
+    done = subprocess.run(
+        [sys.executable, str(BENCH), '--realtime', str(REALTIME_PRIORITY), '--duration',
+         str(DURATION), '--rounds', '1', '--clients', str(CLIENTS), '--depth',
+         str(DEPTH), '--json', str(out)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(out.read_text())
+    return figures['unloaded'][0], figures['loaded'][0]
 
 
 @pytest.mark.parametrize('which', ['unloaded', 'loaded'])

@@ -1,5 +1,6 @@
 """The node's Fast DDS profile: when it is used, that Fast DDS obeys it, what it cuts (issue 5)."""
 import os
+import random
 import signal
 import struct
 import subprocess
@@ -23,13 +24,37 @@ PARTICIPANT = ('import sys, time, rclpy; rclpy.init(); '
                'node = rclpy.create_node(sys.argv[1]); time.sleep(float(sys.argv[2]))')
 
 
-def environment(profile):
-    """Return this process's environment with Fast DDS's profile variables set to `profile`."""
+def environment(profile, domain=None):
+    """Return this process's environment with Fast DDS's profile `profile`, in `domain`."""
     env = {name: value for name, value in os.environ.items()
            if name not in middleware.VARIABLES}
     if profile is not None:
         env[VARIABLE] = profile
+    if domain is not None:
+        env['ROS_DOMAIN_ID'] = str(domain)
     return env
+
+
+def own_ports(domain):
+    """Return the range of the ports of the participants of `domain` (RTPS: 7400 + 250 d)."""
+    return range(7400 + 250 * domain, 7400 + 250 * (domain + 1))
+
+
+def fresh_domain():
+    """
+    Return a ROS domain id of which no shared-memory port is left in /dev/shm.
+
+    A port keeps the health-check time of the process that made it for as long as its file
+    is there (a killed process leaves it behind), so the ports of the participants counted
+    here must be made by them.
+
+    """
+    left = [int(name[len('fastrtps_port'):]) for name in os.listdir('/dev/shm')
+            if name.startswith('fastrtps_port') and name[len('fastrtps_port'):].isdigit()]
+    for domain in random.Random().sample(range(102, 200), 98):
+        if not any(port in own_ports(domain) for port in left):
+            return domain
+    pytest.skip('every ROS domain 102-199 has shared-memory ports left in /dev/shm')
 
 
 # -- when the node gives itself the profile ------------------------------------------
@@ -78,13 +103,15 @@ def test_only_fast_dds_is_given_the_profile(rmw, used, tmp_path):
 # -- what Fast DDS does with it --------------------------------------------------------
 
 
-def listener_wakes(pid, seconds=COUNTED_S):
+def listener_wakes(pid, domain, seconds=COUNTED_S):
     """
-    Count the wake-ups of each Fast DDS shared-memory listener thread of `pid` in `seconds`.
+    Count the wake-ups of the listeners of `pid`'s own shared-memory ports in `seconds`.
 
     An idle listener wakes once every third of its port's health-check time, to show that
     it is alive (``port_wait_timeout_ms`` in Fast DDS's SharedMemGlobal.hpp): with the
-    default 1000 ms, 4 or 5 times in 1.5 s; with orient_traj's 150 ms, 30 times.
+    default 1000 ms, 4 or 5 times in 1.5 s; with orient_traj's 150 ms, 30 times. Fast DDS
+    names each listener thread ``dds.shm.<port>``; ports outside the domain's range are
+    shared with every other participant on the machine (and made by whichever came first).
 
     """
     def switches():
@@ -93,7 +120,9 @@ def listener_wakes(pid, seconds=COUNTED_S):
             try:
                 with open(f'/proc/{pid}/task/{task}/comm') as comm:
                     name = comm.read().strip()
-                if name.startswith('dds.shm.') and name != 'dds.shm.wdog':
+                port = name[len('dds.shm.'):]
+                if (name.startswith('dds.shm.') and port.isdigit()
+                        and int(port) in own_ports(domain)):
                     with open(f'/proc/{pid}/task/{task}/status') as status:
                         found[task] = int(next(line for line in status if line.startswith(
                             'voluntary_ctxt_switches')).split()[1])
@@ -114,13 +143,15 @@ def expected_wakes(health_check_ms, seconds=COUNTED_S):
 
 @pytest.mark.parametrize('profile', [middleware.PROFILE, None])
 def test_fast_dds_checks_the_ports_as_the_profile_says(profile):
+    domain = fresh_domain()
     participant = subprocess.Popen([sys.executable, '-c', PARTICIPANT, 'probe', '30'],
-                                   env=environment(profile))
+                                   env=environment(profile, domain))
     try:
-        wakes = listener_wakes(participant.pid)
+        wakes = listener_wakes(participant.pid, domain)
     finally:
-        participant.kill()
-        participant.wait()
+        # Not killed: it closes its ports, which would otherwise stay behind.
+        participant.send_signal(signal.SIGINT)
+        participant.wait(timeout=20)
     assert wakes
     if profile is None:
         # Fast DDS's default (1000 ms): a listener wakes about 4.5 times, more only when
@@ -131,12 +162,13 @@ def test_fast_dds_checks_the_ports_as_the_profile_says(profile):
 
 
 def test_the_node_and_its_plan_helper_use_the_profile():
-    node = subprocess.Popen([NODE], env=environment(None), stderr=subprocess.PIPE, text=True)
+    domain = fresh_domain()
+    node = subprocess.Popen([NODE], env=environment(None, domain), stderr=subprocess.PIPE,
+                            text=True)
     try:
-        node_wakes = listener_wakes(node.pid)
-        helper = []
-        wait(lambda: helper.append(plan_helper(node.pid)) is None, 'the ~/plan helper')
-        helper_wakes = listener_wakes(helper[0])
+        node_wakes = listener_wakes(node.pid, domain)
+        # By now (1.5 s on) the node has started its helper.
+        helper_wakes = listener_wakes(plan_helper(node.pid), domain)
     finally:
         node.send_signal(signal.SIGINT)
         status = node.wait(timeout=20)

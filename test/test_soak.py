@@ -8,7 +8,6 @@ import rclpy
 # The soak is bench/soak.py's, run short here (the bench runs 10 minutes).
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'bench'))
 import soak  # noqa: E402,I100
-from support import measured  # noqa: E402
 
 SECONDS = 30.0
 RUN_SECONDS = 7.5
@@ -21,25 +20,16 @@ WARMUP = RUN_SECONDS
 RSS_GROWTH = 5 * 2**20
 
 
-def held_runs(found):
-    """Give support.measured each run's loss, longest stretch lost and bag problems."""
-    for run, (_, problems) in zip(found['runs'], found['bags']):
-        yield f'run {run["number"]}', run['lost'], max(run['longest_gap'].values()), problems
-
-
 @pytest.fixture(scope='module')
 def figures(tmp_path_factory):
-    def measure():
-        work = tmp_path_factory.mktemp('soak')
-        context = rclpy.Context()
-        rclpy.init(context=context)
-        try:
-            return soak.soak(SECONDS, RUN_SECONDS, RATE, LOOP, WARMUP, str(work / 'bags'),
-                             str(work / 'node.log'), context=context)
-        finally:
-            rclpy.try_shutdown(context=context)
-    # A soak that shows the middleware's hold-up is measured again, once (see support).
-    found = measured(measure, held_runs)
+    work = tmp_path_factory.mktemp('soak')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        found = soak.soak(SECONDS, RUN_SECONDS, RATE, LOOP, WARMUP, str(work / 'bags'),
+                          str(work / 'node.log'), context=context)
+    finally:
+        rclpy.try_shutdown(context=context)
     return found, soak.summary(found)
 
 

@@ -1,13 +1,13 @@
 """
-The Fast DDS profile the node gives itself, so that its shared memory stalls no one.
+The Fast DDS profile the node gives itself, so that opening its shared memory stalls no one.
 
 Fast DDS (the Jazzy default middleware) opens another participant's shared-memory port
 when it first sends to it, and checks the port's listener first. If the listener has
 been idle since the last check, the opener sleeps a third of the port's health-check
 time, 333 ms by default, while it holds its participant's send lock, so every publish
 of that process waits too, and so do its subscribers' acknowledgements, which holds up
-their delivery (measured here: one such sleep for one participant in two to six that
-join; eProsima/Fast-DDS#6535). The length of the sleep is set by whoever created the
+their delivery (here: after about one participant in two that joined;
+eProsima/Fast-DDS#6535). The length of the sleep is set by whoever created the
 port. The node's profile, `PROFILE`, is Fast DDS's own transports with a 150 ms check:
 its ports, and those of its ~/plan helper, which starts with it, cost at most 50 ms to
 whoever opens them. `use_profile` gives it to the node's process when the user has not

@@ -30,6 +30,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import record_replay  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
 import soak  # noqa: E402
+import stream  # noqa: E402
 
 from orient_traj.ros import middleware, realtime  # noqa: E402,I100,I202
 import rclpy  # noqa: E402
@@ -296,13 +297,7 @@ def main():
 
     work = tempfile.mkdtemp(prefix='orient_traj_load_')
     if options.default_middleware:
-        # A profile that changes nothing (not the default one): Fast DDS's defaults, and
-        # the node leaves it be.
-        defaults = os.path.join(work, 'fastdds_defaults.xml')
-        with open(defaults, 'w') as out:
-            out.write('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">'
-                      '<participant profile_name="unused"><rtps/></participant></profiles>\n')
-        os.environ[middleware.VARIABLES[0]] = defaults
+        os.environ[middleware.VARIABLES[0]] = stream.fast_dds_defaults(work)
     load_before = os.getloadavg()
     rclpy.init()
     try:

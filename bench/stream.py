@@ -32,6 +32,21 @@ NODE = os.path.join(os.path.dirname(sys.executable), 'orient_traj_node')
 TOPICS = ('pose', 'orientation', 'twist')
 
 
+def fast_dds_defaults(directory):
+    """
+    Write a Fast DDS profile that changes nothing into `directory`; return its path.
+
+    Given as ``FASTRTPS_DEFAULT_PROFILES_FILE``, it puts a process on Fast DDS's defaults
+    (its participant profile is not the default one), and the node leaves it be.
+
+    """
+    path = os.path.join(directory, 'fastdds_defaults.xml')
+    with open(path, 'w') as out:
+        out.write('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">'
+                  '<participant profile_name="unused"><rtps/></participant></profiles>\n')
+    return path
+
+
 def cpu_seconds(pid):
     """Return user + system CPU seconds of process `pid` so far."""
     with open(f'/proc/{pid}/stat') as stat:

@@ -1,37 +1,30 @@
 """The node's Fast DDS profile: when it is used, that Fast DDS obeys it, what it cuts (issue 5)."""
 import os
+import pathlib
 import random
 import signal
-import struct
 import subprocess
 import sys
 import time
 
-from geometry_msgs.msg import PoseStamped
-import numpy as np
 from orient_traj.ros import middleware
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_srvs.srv import Trigger
-from support import NODE, plan_helper, spun_client, wait
+import rclpy
+from support import NODE, plan_helper, wait
+
+# What participants joining do to the stream is bench/join.py's measurement, run short.
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'bench'))
+import join  # noqa: E402,I100
 
 VARIABLE = middleware.VARIABLES[0]
 # How long the listeners' wake-ups are counted, s.
 COUNTED_S = 1.5
-# A participant that lives this long, s: long enough for what it does to the others after
-# discovery (the first sends to its ports came up to 3 s after it joined).
-PARTICIPANT = ('import sys, time, rclpy; rclpy.init(); '
-               'node = rclpy.create_node(sys.argv[1]); time.sleep(float(sys.argv[2]))')
 
 
-def environment(profile, domain=None):
+def environment(profile, domain):
     """Return this process's environment with Fast DDS's profile `profile`, in `domain`."""
-    env = {name: value for name, value in os.environ.items()
-           if name not in middleware.VARIABLES}
-    if profile is not None:
-        env[VARIABLE] = profile
-    if domain is not None:
-        env['ROS_DOMAIN_ID'] = str(domain)
+    env = join.environment(profile)
+    env['ROS_DOMAIN_ID'] = str(domain)
     return env
 
 
@@ -66,6 +59,12 @@ def test_the_profile_is_used_when_none_is_chosen(tmp_path):
     assert environ == {VARIABLE: middleware.PROFILE}
     assert said == (f'middleware: Fast DDS profile {middleware.PROFILE} (shared-memory ports '
                     f'health-checked in {middleware.health_check_ms()} ms, not 1000 ms)')
+
+
+def test_the_profile_given_by_its_path_is_said_so(tmp_path):
+    environ = {VARIABLE: os.path.join(os.path.dirname(middleware.PROFILE), '.', 'fastdds.xml')}
+    said = middleware.use_profile(dict(environ), str(tmp_path))
+    assert said == middleware.use_profile({}, str(tmp_path))
 
 
 @pytest.mark.parametrize('variable', middleware.VARIABLES)
@@ -144,7 +143,7 @@ def expected_wakes(health_check_ms, seconds=COUNTED_S):
 @pytest.mark.parametrize('profile', [middleware.PROFILE, None])
 def test_fast_dds_checks_the_ports_as_the_profile_says(profile):
     domain = fresh_domain()
-    participant = subprocess.Popen([sys.executable, '-c', PARTICIPANT, 'probe', '30'],
+    participant = subprocess.Popen([sys.executable, '-c', join.PARTICIPANT, 'probe', '30'],
                                    env=environment(profile, domain))
     try:
         wakes = listener_wakes(participant.pid, domain)
@@ -185,50 +184,19 @@ def test_the_node_and_its_plan_helper_use_the_profile():
 
 def test_participants_that_join_do_not_hold_up_the_stream():
     # Without the profile, the first send to a new participant's shared-memory port held
-    # every send of the sender for 333 ms, about once for every two participants that
-    # joined: here that stalled the node's stream (and the subscriber's acknowledgements)
-    # 334 ms, 7 times for 10 participants. Six participants, each with the profile, as every
-    # process on the host should have it (README, Limits); the test process too.
-    rate, joining, lifetime = 1000.0, 6, 4.0
-    arrivals, stamps = [], []
-
-    def received(data):
-        arrivals.append(time.monotonic_ns())
-        sec, nanosec = struct.unpack_from('<iI', data, 4)
-        stamps.append(sec * 10**9 + nanosec)
-
-    with spun_client('test_middleware_client') as client:
-        client.create_subscription(PoseStamped, '/orient_traj/pose', received,
-                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
-                                   raw=True)
-        node = subprocess.Popen([NODE, '--ros-args', '-p', f'rate:={rate}', '-p', 'mode:=loop'],
-                                env=environment(middleware.PROFILE), stderr=subprocess.PIPE,
-                                text=True)
-        participants = []
-        try:
-            start = client.create_client(Trigger, '/orient_traj/start')
-            wait(start.service_is_ready, '~/start')
-            future = start.call_async(Trigger.Request())
-            wait(future.done, 'the answer of ~/start')
-            assert future.result().success, future.result().message
-            wait(lambda: stamps, 'the first sample')
-            for number in range(joining):
-                participants.append(subprocess.Popen(
-                    [sys.executable, '-c', PARTICIPANT, f'joining_{number}', str(lifetime)],
-                    env=environment(middleware.PROFILE)))
-                time.sleep(1.0)
-            for participant in participants:
-                assert participant.wait(timeout=60) == 0
-            time.sleep(0.5)
-        finally:
-            for participant in participants:
-                participant.kill()
-            node.send_signal(signal.SIGINT)
-            status = node.wait(timeout=20)
-            streamed = len(stamps)
-    assert status == 0, node.stderr.read()
-    assert streamed > (joining - 1 + lifetime) * rate  # streamed while they joined and lived
-    steps = np.diff(np.array(stamps[:streamed]))
-    assert np.all(steps == round(10**9 / rate)), f'{np.count_nonzero(steps != 10**6)} steps off'
-    longest_ms = np.diff(np.array(arrivals[:streamed])).max() / 1e6
-    assert longest_ms < 200, f'the stream stalled {longest_ms:.0f} ms'
+    # every send of the sender for 333 ms, after about one join in two: the node's stream,
+    # or the subscriber's acknowledgements and so its deliveries (bench/join.py). Six
+    # participants join here, each with the profile, as every process on the host should
+    # have it (README, Limits), this one too.
+    rclpy.init()
+    try:
+        found = join.joins(6.0, 1.0, 4.0)
+    finally:
+        rclpy.try_shutdown()
+    assert found['exit'] == 0
+    assert found['joined'] == 6
+    assert found['received'] > 9 * 1000  # it streamed while they joined and lived
+    assert found['lost'] == 0 and found['steps_exact']
+    assert found['longest_ms'] < join.STALL_MS, found['gaps']
+    assert any(f'middleware: Fast DDS profile {middleware.PROFILE} (' in line
+               for line in found['log']), found['log']

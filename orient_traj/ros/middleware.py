@@ -35,9 +35,13 @@ def health_check_ms(path=PROFILE):
     return int(found.text)
 
 
+_USED = (f'middleware: Fast DDS profile {PROFILE} (shared-memory ports health-checked in '
+         f'{health_check_ms()} ms, not 1000 ms)')
+
+
 def use_profile(environ=None, cwd=None):
     """
-    Point Fast DDS at `PROFILE` unless the user chose a profile or another middleware.
+    Point Fast DDS at `PROFILE` unless the user chose another profile or middleware.
 
     Call it before ``rclpy.init``: Fast DDS reads its profile once per process, and child
     processes started afterwards inherit the choice.
@@ -62,6 +66,8 @@ def use_profile(environ=None, cwd=None):
         return None
     for variable in VARIABLES:
         if variable in environ:
+            if os.path.realpath(environ[variable]) == os.path.realpath(PROFILE):
+                return _USED
             return (f'middleware: {variable} is set ({environ[variable]!r}), so Fast DDS '
                     "uses that profile, not orient_traj's")
     here = os.getcwd() if cwd is None else cwd
@@ -70,5 +76,4 @@ def use_profile(environ=None, cwd=None):
         return (f'middleware: Fast DDS uses {WORKING_DIRECTORY_PROFILE} from {here}, not '
                 "orient_traj's profile")
     environ[VARIABLES[0]] = PROFILE
-    return (f'middleware: Fast DDS profile {PROFILE} (shared-memory ports health-checked '
-            f'in {health_check_ms()} ms, not 1000 ms)')
+    return _USED

@@ -106,6 +106,9 @@ class OrientTrajNode(Node):
     shared : collection of str
         Override names from params-file sections for every node (``/**``): if they are not
         ours they are for other nodes, and are logged, not refused.
+    said : sequence of str
+        Lines to log once the parameters are accepted, before ``ready`` (e.g. the
+        middleware's, see `middleware.use_profile`).
     **kwargs
         Passed to `rclpy.node.Node` (e.g. ``parameter_overrides``, ``cli_args``).
 
@@ -116,7 +119,7 @@ class OrientTrajNode(Node):
 
     """
 
-    def __init__(self, shared=(), **kwargs):
+    def __init__(self, shared=(), said=(), **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self._control = threading.Lock()
         self._closing = False
@@ -161,6 +164,8 @@ class OrientTrajNode(Node):
             post_callback=self._clock_callback)
         self._wait_for_plan_server()
         values = self.values()
+        for line in said:
+            self.get_logger().info(line)
         self.get_logger().info(
             f'ready: {values["method"]}/{values["profile"]} from {values["start"]} to '
             f'{values["goal"]}, {values["duration"]:g} s at {values["rate"]:g} Hz, mode '
@@ -513,12 +518,11 @@ def main(args=None):
         # What arguments.check does not foresee: rcl's message, without its trace.
         print(f'orient_traj_node: {str(err).split(", at ")[0]}', file=sys.stderr)
         return 2
-    if said is not None:
-        rclpy.logging.get_logger(NODE_NAME).info(said)
     node = executor = None
     status = 0
     try:
-        node = OrientTrajNode(shared)
+        # Said with the node's start, so that a refused start stays one line.
+        node = OrientTrajNode(shared, said=[said] if said else [])
         executor = MultiThreadedExecutor(num_threads=3)
         executor.add_node(node)
         # Not executor.spin(): a SIGINT/SIGTERM that shuts the context down while the

@@ -161,6 +161,9 @@ def main():
     which.add_argument('--default-middleware', action='store_true',
                        help="every process on Fast DDS's defaults")
     options = parser.parse_args()
+    for name in ('seconds', 'every', 'lifetime', 'rate'):
+        if not getattr(options, name) > 0:
+            parser.error(f'--{name} must be > 0, got {getattr(options, name)}')
 
     work = tempfile.mkdtemp(prefix='orient_traj_join_')
     defaults = stream.fast_dds_defaults(work)

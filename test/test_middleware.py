@@ -69,11 +69,21 @@ def test_the_profile_given_by_its_path_is_said_so(tmp_path):
 
 @pytest.mark.parametrize('variable', middleware.VARIABLES)
 def test_a_profile_of_the_users_is_left_alone(variable, tmp_path):
-    environ = {variable: '/etc/robot/fastdds.xml'}
+    mine = tmp_path / 'robot.xml'
+    mine.write_text('<profiles/>')
+    environ = {variable: str(mine)}
     said = middleware.use_profile(environ, str(tmp_path))
-    assert environ == {variable: '/etc/robot/fastdds.xml'}
-    assert said == (f"middleware: {variable} is set ('/etc/robot/fastdds.xml'), so Fast DDS "
-                    "uses that profile, not orient_traj's")
+    assert environ == {variable: str(mine)}
+    assert said == (f"middleware: {variable} is set ('{mine}'), so Fast DDS uses that "
+                    "profile, not orient_traj's")
+
+
+def test_a_profile_that_is_not_there_is_said_so(tmp_path):
+    environ = {VARIABLE: '/etc/robot/fastdds.xml'}
+    said = middleware.use_profile(environ, str(tmp_path))
+    assert environ == {VARIABLE: '/etc/robot/fastdds.xml'}
+    assert said == (f"middleware: {VARIABLE} names no file ('/etc/robot/fastdds.xml'), so "
+                    "Fast DDS runs on its defaults, not on orient_traj's profile")
 
 
 def test_a_profile_in_the_working_directory_is_left_alone(tmp_path):

@@ -68,6 +68,9 @@ def use_profile(environ=None, cwd=None):
         if variable in environ:
             if os.path.realpath(environ[variable]) == os.path.realpath(PROFILE):
                 return _USED
+            if not os.path.isfile(environ[variable]):
+                return (f'middleware: {variable} names no file ({environ[variable]!r}), so '
+                        "Fast DDS runs on its defaults, not on orient_traj's profile")
             return (f'middleware: {variable} is set ({environ[variable]!r}), so Fast DDS '
                     "uses that profile, not orient_traj's")
     here = os.getcwd() if cwd is None else cwd

@@ -6,7 +6,7 @@
 # how many joins were followed by a stall of 200 ms or more.  Fast DDS, when a process
 # first sends to a newcomer's shared-memory port, may hold all of that process's sends
 # for a third of the port's health-check time (orient_traj/ros/middleware.py):
-#   by default     every process with the node's profile (150 ms: at most 50 ms);
+#   by default     every process with the node's profile (150 ms: 50 ms, at most 150);
 #   --joiners-default   the joiners on Fast DDS's defaults (the node keeps its profile);
 #   --default-middleware every process on Fast DDS's defaults (333 ms).
 #     .venv/bin/python bench/join.py [--seconds 60] [--every 6] [--lifetime 4]

@@ -8,9 +8,10 @@
   (333 ms by default) while it holds its participant's send lock: every publisher of that
   process, and its subscribers' acknowledgements, wait with it (eProsima/Fast-DDS#6535).
   The sleep is set by whoever created the port, so each process that uses this profile
-  makes such a wait at most 50 ms for everyone who opens its ports. orient_traj_node uses
-  it when no Fast DDS profile is given (see README, "Limits"); export
-  FASTRTPS_DEFAULT_PROFILES_FILE=<this file> to give it to other processes too.
+  makes such a wait 50 ms (150 ms at most) for everyone who opens its ports.
+  orient_traj_node uses it when no Fast DDS profile is given (see README, "The Fast DDS
+  profile"); export FASTRTPS_DEFAULT_PROFILES_FILE=<this file> to give it to other
+  processes too.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>

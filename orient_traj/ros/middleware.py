@@ -7,11 +7,11 @@ been idle since the last check, the opener sleeps a third of the port's health-c
 time, 333 ms by default, while it holds its participant's send lock, so every publish
 of that process waits too, and so do its subscribers' acknowledgements, which holds up
 their delivery (here: after about one participant in two that joined;
-eProsima/Fast-DDS#6535). The length of the sleep is set by whoever created the
-port. The node's profile, `PROFILE`, is Fast DDS's own transports with a 150 ms check:
-its ports, and those of its ~/plan helper, which starts with it, cost at most 50 ms to
-whoever opens them. `use_profile` gives it to the node's process when the user has not
-chosen a profile of their own.
+eProsima/Fast-DDS#6535). The length of the sleep is set by whoever created the port.
+The node's profile, `PROFILE`, is Fast DDS's own transports with a 150 ms check: its
+ports, and those of its ~/plan helper, which starts with it, cost whoever opens them
+50 ms (150 ms at most, when the listener is slow to wake). `use_profile` gives it to
+the node's process when the user has not chosen a profile of their own.
 
 """
 import os

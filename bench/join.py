@@ -140,7 +140,8 @@ def joins(seconds, every, lifetime, rate=1000.0, node_profile=None,
         if intervals[i] >= STALL_MS and len(before):
             stalled.add(int(before[-1]))
     return {
-        'received': count, 'lost': int(np.sum(np.rint(steps / period) - 1)),
+        'received': count,
+        'lost': sum(missing for _, missing in stream.gaps(stamps[:count], rate)),
         'steps_exact': bool(np.all(steps == period)), 'gaps': gaps, 'joined': len(joined),
         'stalled_joins': len(stalled), 'longest_ms': float(intervals.max(initial=0.0)),
         'exit': status, 'log': [line for line in process.stderr.read().splitlines()

@@ -87,9 +87,6 @@ class Tally:
         self.bad_bodies = 0
         self.examples = []
         self._bodies = []
-        # The most samples missing between two received ones.
-        self.longest_gap = 0
-        self._period = int(offsets[1] - offsets[0]) if len(offsets) > 1 else 0
 
     def add(self, data):
         """Take the next serialized message."""
@@ -97,9 +94,6 @@ class Tally:
         n = self.received
         if self.first is None:
             self.first = stamp
-        elif self._period:
-            self.longest_gap = max(self.longest_gap,
-                                   round((stamp - self.last) / self._period) - 1)
         if n >= len(self.offsets) or stamp != self.first + int(self.offsets[n]):
             self.bad_stamps += 1
             if len(self.examples) < KEPT:
@@ -310,7 +304,6 @@ def soak(seconds, run_seconds, rate, loop_duration, warmup, record_dir, log_path
                 'number': number, 'seconds': length, 'published': published,
                 'loops': published / count, 'lost': lost, 'problems': problems, 'bag': bag,
                 'first_stamp': tallies['pose'].first,
-                'longest_gap': {topic: tally.longest_gap for topic, tally in tallies.items()},
                 'rss': rss_bytes(process.pid), 'fds': fd_count(process.pid),
                 'streamed': streamed})
         figures['cpu_pct'] = 100 * (stream.cpu_seconds(process.pid) - cpu0) / (

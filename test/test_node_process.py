@@ -4,7 +4,6 @@ import os
 import pathlib
 import signal
 import subprocess
-import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
@@ -18,10 +17,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import spun_client, wait as support_wait
+from support import NODE, spun_client, wait as support_wait
 import yaml
 
-NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
 CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'default.yaml'
 DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -1,7 +1,6 @@
 """The node under a real-time policy: it streams there, its ~/plan helper does not (issue 5)."""
 import json
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -14,9 +13,8 @@ import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
-from support import fifo_allowed, plan_helper, spun_client, wait
+from support import fifo_allowed, NODE, plan_helper, spun_client, wait
 
-NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
 PRIORITY = 10
 
 

@@ -18,6 +18,11 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosdep has no key for the mcap Python library that recording and bag reading use, nor
+       for its lz4 and zstandard: the mcap-ros2-support key (pip) installs them as that
+       package's own dependencies. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

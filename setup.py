@@ -36,6 +36,9 @@ EXTRAS = {
         'flake8-quotes==3.4.0',
         'mypy==2.4.1',
         'pydocstyle==6.3.0',
+        # `colcon build` of the package with the ROS wheels, as a ROS workspace builds it.
+        'colcon-common-extensions==0.3.0',
+        'colcon-core==0.21.3',
     ],
 }
 

@@ -23,9 +23,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import soak  # noqa: E402,I100
-import stream  # noqa: E402  (sets the ROS environment before rclpy is imported)
+from bench import soak  # noqa: E402,I100
+from bench import stream  # noqa: E402  (sets the ROS environment before rclpy is imported)
 
 from orient_traj.ros import middleware  # noqa: E402,I100,I202
 from orient_traj.ros.spinning import Spinner  # noqa: E402

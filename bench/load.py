@@ -27,10 +27,10 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import record_replay  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
-import soak  # noqa: E402
-import stream  # noqa: E402
+# record_replay sets the ROS environment before rclpy is imported.
+from bench import record_replay  # noqa: E402,I100
+from bench import soak  # noqa: E402
+from bench import stream  # noqa: E402
 
 from orient_traj.ros import middleware, realtime  # noqa: E402,I100,I202
 import rclpy  # noqa: E402
@@ -124,8 +124,9 @@ def plan_load(clients, threads, results):
 
     """
     sizes = [clients] if threads else [1] * clients
-    processes = [subprocess.Popen([sys.executable, os.path.abspath(__file__), '--client',
-                                   str(size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    processes = [subprocess.Popen([sys.executable, '-m', 'bench.load', '--client', str(size)],
+                                  cwd=root, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                   text=True) for size in sizes]
     try:
         for process, size in zip(processes, sizes):

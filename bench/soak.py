@@ -21,8 +21,7 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import stream  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
+from bench import stream  # noqa: E402,I100  (sets the ROS environment before rclpy is imported)
 
 from orient_traj.ros.spinning import Spinner  # noqa: E402,I100,I202
 import rclpy  # noqa: E402

@@ -1,5 +1,9 @@
-"""The exceptions of orient_traj: one base class for every bad input."""
+"""The exceptions of orient_traj: one base class for every bad input, and how values are shown."""
+import array
 from typing import NoReturn
+
+#: Longest part of a value from outside (a name, a text) that a message quotes.
+SHOWN = 60
 
 
 class OrientationError(ValueError):
@@ -27,3 +31,50 @@ def limit_text(limit):
     """Write a tolerance as people write it: ``1e-3`` rather than ``0.001``."""
     mantissa, exponent = f'{limit:.0e}'.split('e')
     return f'{mantissa}e{int(exponent)}'
+
+
+def shown(value: object, limit: int = SHOWN) -> str:
+    """
+    Return `value` as a one-line message quotes it: its repr, cut after `limit` characters.
+
+    A cut value ends in ``…`` and its length, so that the line stays short whatever was sent.
+
+    Parameters
+    ----------
+    value : object
+        A str is cut before it is quoted; anything else is cut after.
+    limit : int, optional
+        How many characters of it to keep.
+
+    Returns
+    -------
+    str
+        The repr, or its first `limit` characters followed by ``… (N characters)``.
+
+    """
+    if isinstance(value, (array.array, tuple)):
+        value = list(value)
+    if isinstance(value, str):
+        if len(value) <= limit:
+            return repr(value)
+        return f'{value[:limit]!r}… ({len(value)} characters)'
+    return clip(repr(value), limit)
+
+
+def clip(text: str, limit: int = SHOWN) -> str:
+    """Return `text` cut after `limit` characters as :func:`shown` cuts it, without quotes."""
+    return text if len(text) <= limit else f'{text[:limit]}… ({len(text)} characters)'
+
+
+def printable(value: object) -> str:
+    """
+    Return `value` as text, its non-printable characters escaped as in a Python literal.
+
+    Names from a file (topics, types, file names, metadata) go through it before they reach a
+    terminal, so that a crafted file cannot send control sequences or forge a line.
+
+    """
+    text = str(value)
+    if text.isprintable():
+        return text
+    return ''.join(char if char.isprintable() else repr(char)[1:-1] for char in text)

@@ -16,6 +16,8 @@ SERIES_COLORS = ('tab:orange', 'tab:purple', 'tab:cyan', 'tab:green', 'tab:red',
 SERIES_STYLES = ('-', '--', '-.', (0, (6, 2)), ':')
 V_LABEL = 'V (chord between unit quaternions)'
 DPI = 100
+# A title longer than this is cut (laying out a long one takes minutes).
+MAX_TITLE = 1000
 
 
 def _figure(width, height):
@@ -25,10 +27,58 @@ def _figure(width, height):
 
 
 def _wrap(title, width_inches):
-    """Wrap each line of a title to what fits across the figure."""
+    """Wrap each line of a title to what fits across the figure; cut one that is too long."""
     import textwrap
+    title = str(title)
+    if len(title) > MAX_TITLE:
+        title = title[:MAX_TITLE - 1] + '…'
     width = max(int(width_inches * 11), 30)
     return '\n'.join(textwrap.fill(line, width) for line in title.split('\n'))
+
+
+def _title(target, text, **kwargs):
+    """Set a title of an axes (or a figure's suptitle) as plain text: ``$`` is a dollar."""
+    if hasattr(target, 'suptitle'):
+        return target.suptitle(text, parse_math=False, **kwargs)
+    return target.set_title(text, parse_math=False, **kwargs)
+
+
+def _plain_legend(legend):
+    """Show a legend's labels and title as plain text (names may come from files)."""
+    for text in legend.get_texts() + [legend.get_title()]:
+        text.set_parse_math(False)
+    return legend
+
+
+def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed):
+    """
+    Check what the figures of one trajectory draw, before any is drawn.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times, s.
+    quaternions : array_like, shape (N, 4)
+        Unit quaternions x, y, z, w.
+    angular_velocity, angular_acceleration : array_like, shape (N, 3)
+        ω (rad/s) and α (rad/s²).
+    speed : array_like, shape (N,)
+        V per sample.
+
+    Raises
+    ------
+    OrientationError
+        An array of the wrong shape, with values that are not finite, or of another length.
+
+    """
+    arrays = [_array('t', t, 0), _array('quaternions', quaternions, 4),
+              _array('angular_velocity', angular_velocity, 3),
+              _array('angular_acceleration', angular_acceleration, 3),
+              _array('speed', speed, 0)]
+    lengths = [len(a) for a in arrays]
+    if len(set(lengths)) > 1:
+        fail('check_arrays', 't, quaternions, angular_velocity, angular_acceleration and '
+             'speed must have as many rows', ', '.join(map(str, lengths)))
 
 
 def _save(fig, path):
@@ -93,8 +143,8 @@ def _draw_traces(ax, tips, *, legend=True):
         ax.scatter(*path[0], color=color, marker='o', s=36, edgecolors='k')
         ax.scatter(*path[-1], color=color, marker='s', s=36, edgecolors='k')
     if legend:
-        ax.legend(loc='upper left', fontsize='small', title='○ start  □ goal',
-                  title_fontsize='small')
+        _plain_legend(ax.legend(loc='upper left', fontsize='small', title='○ start  □ goal',
+                                title_fontsize='small'))
 
 
 def sphere_trace(quaternions, path, *, title='Unit-sphere trace'):
@@ -121,8 +171,8 @@ def sphere_trace(quaternions, path, *, title='Unit-sphere trace'):
     ax = fig.add_subplot(projection='3d')
     _wire_sphere(ax)
     _draw_traces(ax, tips)
-    ax.set_title(_wrap(f'{title}\nrotated axes R(q)·e on the unit sphere (unitless), '
-                       f'{tips.shape[1]} samples', 7))
+    _title(ax, _wrap(f'{title}\nrotated axes R(q)·e on the unit sphere (unitless), '
+                     f'{tips.shape[1]} samples', 7))
     return _save(fig, path)
 
 
@@ -152,8 +202,8 @@ def speed_profile(speed, path, *, title='Speed V per sample'):
     _speed_axes(ax, v)
     inner = v[1:-1] if len(v) > 2 else v
     spread = inner.max() / inner.min() if inner.min() > 0 else float('inf')
-    ax.set_title(_wrap(f'{title}\nV(q_i) = (‖q_i − q_(i−1)‖ + ‖q_i − q_(i+1)‖) / 2, '
-                       f'max/min over interior samples = {spread:.4g}', 8))
+    _title(ax, _wrap(f'{title}\nV(q_i) = (‖q_i − q_(i−1)‖ + ‖q_i − q_(i+1)‖) / 2, '
+                     f'max/min over interior samples = {spread:.4g}', 8))
     return _save(fig, path)
 
 
@@ -210,10 +260,10 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
         ax.set_ylabel(f'{symbol} ({unit})')
         ax.grid(True, alpha=0.3)
         ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
-    top.set_title('ω, parent frame')
-    bottom.set_title('α, parent frame' + (f' — {alpha_note}' if alpha_note else ''))
+    _title(top, 'ω, parent frame')
+    _title(bottom, _wrap('α, parent frame' + (f' — {alpha_note}' if alpha_note else ''), 9))
     bottom.set_xlabel('t (s)')
-    fig.suptitle(_wrap(title, 9))
+    _title(fig, _wrap(title, 9))
     return _save(fig, path)
 
 
@@ -261,8 +311,8 @@ def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
             # The tip's path so far: where this axis has been.
             ax.plot(*tips[k, :i + 1].T, color=color, linewidth=0.8, alpha=0.5)
         ax.set_title(f't = {t[i]:.3g} s (sample {i})', fontsize='medium')
-    fig.suptitle(_wrap(f'{title}\ndotted: fixed frame x, y, z; arrows: rotated frame; '
-                       'thin lines: axis tips so far', 3.2 * len(picks)))
+    _title(fig, _wrap(f'{title}\ndotted: fixed frame x, y, z; arrows: rotated frame; '
+                      'thin lines: axis tips so far', 3.2 * len(picks)))
     return _save(fig, path)
 
 
@@ -302,7 +352,7 @@ def compare_traces(names, quaternions, speeds, path, *, title='Methods compared'
         ax = fig.add_subplot(2, columns, j + 1, projection='3d')
         _wire_sphere(ax, alpha=0.25)
         _draw_traces(ax, tips[j], legend=False)
-        ax.set_title(name)
+        _title(ax, _wrap(name, 3.4))
         ax = fig.add_subplot(2, columns, columns + j + 1)
         v = speeds[j]
         ax.plot(np.arange(len(v)), v, '.-', color='tab:blue', linewidth=1.0, markersize=3)
@@ -311,12 +361,12 @@ def compare_traces(names, quaternions, speeds, path, *, title='Methods compared'
             ax.set_ylabel('')
         inner = v[1:-1] if len(v) > 2 else v
         spread = inner.max() / inner.min() if inner.min() > 0 else float('inf')
-        ax.set_title(f'{name}: V max/min = {spread:.3g}', fontsize='medium')
+        _title(ax, _wrap(f'{name}: V max/min = {spread:.3g}', 3.4), fontsize='medium')
     handles, labels = fig.axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc='outside lower center', ncols=3, fontsize='small',
-               title='○ start  □ goal', title_fontsize='small')
-    fig.suptitle(_wrap(f'{title}\nabove: rotated axis tips on the unit sphere (unitless); '
-                       'below: speed V per sample, same scale', 3.4 * columns))
+    _plain_legend(fig.legend(handles, labels, loc='outside lower center', ncols=3,
+                             fontsize='small', title='○ start  □ goal', title_fontsize='small'))
+    _title(fig, _wrap(f'{title}\nabove: rotated axis tips on the unit sphere (unitless); '
+                      'below: speed V per sample, same scale', 3.4 * columns))
     return _save(fig, path)
 
 
@@ -362,10 +412,11 @@ def compare_rates(names, times, angular_velocities, path, *, angular_acceleratio
             a = _array(f'{symbol}[{j}]', values[j], 3)
             ax.plot(t, np.linalg.norm(a, axis=1), color=SERIES_COLORS[j % len(SERIES_COLORS)],
                     linestyle=SERIES_STYLES[j % len(SERIES_STYLES)], linewidth=1.8,
-                    label=name)
+                    label=_wrap(name, 3))
         ax.set_ylabel(f'|{symbol}| ({unit})')
         ax.grid(True, alpha=0.3)
-        ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
+        _plain_legend(ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0),
+                                fontsize='small'))
     axes[-1].set_xlabel('t (s)')
-    fig.suptitle(_wrap(title, 9))
+    _title(fig, _wrap(title, 9))
     return _save(fig, path)

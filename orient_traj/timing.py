@@ -1,15 +1,18 @@
 """Time-scaling profiles of the path parameter: s(t), ds/dt and d²s/dt² on [0, T]."""
 import numpy as np
 
-from orient_traj.errors import fail
+from orient_traj.errors import fail, shown
 
 PROFILES = ('linear', 'cubic', 'quintic', 'trapezoidal')
+# The shortest acceleration phase, as a share of the duration: a limit that allows a shorter
+# one (a path of almost no angle) gets this one, whose acceleration is lower still.
+MIN_ACCEL_SHARE = 1e-12
 
 
 def check_profile(profile):
     """Return ``profile`` if it is known, else raise OrientationError."""
     if profile not in PROFILES:
-        fail('profile', 'must be one of ' + ', '.join(PROFILES), repr(profile))
+        fail('profile', 'must be one of ' + ', '.join(PROFILES), shown(profile))
     return profile
 
 
@@ -35,14 +38,16 @@ def accel_time(duration, velocity=None, acceleration=None):
     if velocity is not None:
         if velocity * duration < 1:
             return None
-        ta = min(duration - 1 / velocity, duration / 2)
+        ta = max(min(duration - 1 / velocity, duration / 2), MIN_ACCEL_SHARE * duration)
         if acceleration is not None and 1 / ((duration - ta) * ta) > acceleration * (1 + 1e-9):
             return None
-        return max(ta, 1e-12 * duration)
-    if acceleration * duration ** 2 < 4:
+        return ta
+    if acceleration * duration * duration < 4:
         return None
-    # a·t_a·(T − t_a) = 1, the shorter acceleration phase.
-    return (duration - np.sqrt(duration ** 2 - 4 / acceleration)) / 2
+    # a·t_a·(T − t_a) = 1, the shorter acceleration phase, written without the cancellation
+    # of (T − √(T² − 4/a))/2, which gives 0 for a large a.
+    ta = 2 / (acceleration * (duration + np.sqrt(duration * duration - 4 / acceleration)))
+    return float(min(max(ta, MIN_ACCEL_SHARE * duration), duration / 2))
 
 
 def path_parameter(t, duration, profile='linear', ta=None):

@@ -7,7 +7,7 @@ from typing import Optional
 import numpy as np
 
 from orient_traj import interpolate
-from orient_traj.errors import fail
+from orient_traj.errors import fail, limit_text, shown
 from orient_traj.jet import Jet
 from orient_traj.rotations.euler import check_sequence, euler_from_quaternion
 from orient_traj.rotations.kinds import parse_kind, to_quaternion
@@ -19,6 +19,14 @@ METHODS = ('lin_euler', 'lin_matrix', 'lerp', 'slerp', 'squad')
 MAX_SAMPLES = 2_000_000
 MAX_WAYPOINTS = 10_000
 DEFAULT_SAMPLES = 100
+# Durations and rates whose squares, reciprocals and products stay far from overflow: the
+# profiles divide by T² (up to 1e12 /s² at 1 µs) and N = T·rate + 1 is counted exactly.
+MIN_DURATION = 1e-6
+MAX_DURATION = 1e6
+MIN_RATE = 1e-6
+MAX_RATE = 1e6
+# The largest max_velocity (rad/s) and max_acceleration (rad/s²), as the node's descriptors.
+MAX_LIMIT = 1e9
 CSV_COLUMNS = ('t', 'qx', 'qy', 'qz', 'qw', 'wx', 'wy', 'wz', 'speed')
 
 
@@ -83,35 +91,66 @@ class Trajectory:
         return buf.getvalue()
 
     def to_dict(self):
-        """Return the trajectory as plain lists and numbers (for JSON)."""
+        """
+        Return the trajectory as plain lists and numbers (for JSON).
+
+        A number that is not finite (``speed_spread`` of a path that stops on the way is
+        infinite) is None, so that the dict is strict JSON.
+        """
         return {
-            'method': self.method, 'profile': self.profile, 'duration': self.duration,
-            'rate': self.rate, 'samples': len(self), 'euler_seq': self.euler_seq,
+            'method': self.method, 'profile': self.profile, 'duration': _finite(self.duration),
+            'rate': _finite(self.rate), 'samples': len(self), 'euler_seq': self.euler_seq,
             'keys': [format_orientation(k) for k in self.keys],
-            'metrics': self.metrics,
-            't': self.t.tolist(), 'quaternions': self.quaternions.tolist(),
-            'angular_velocity': self.angular_velocity.tolist(),
-            'angular_acceleration': self.angular_acceleration.tolist(),
-            'speed': self.speed.tolist(), 'positions': self.positions.tolist(),
+            'metrics': {name: _finite(value) for name, value in self.metrics.items()},
+            't': _list(self.t), 'quaternions': _list(self.quaternions),
+            'angular_velocity': _list(self.angular_velocity),
+            'angular_acceleration': _list(self.angular_acceleration),
+            'speed': _list(self.speed), 'positions': _list(self.positions),
         }
 
     def to_json(self):
-        """Format the trajectory as JSON text (:meth:`to_dict`)."""
-        return json.dumps(self.to_dict(), allow_nan=True)
+        """Format the trajectory as strict JSON text (:meth:`to_dict`: null, never NaN)."""
+        return json.dumps(self.to_dict(), allow_nan=False)
+
+
+def _finite(value):
+    """Return ``value``, or None if it is a number that is not finite."""
+    if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+        return None
+    return value
+
+
+def _list(array):
+    """Return ``array`` as nested lists, None where a value is not finite."""
+    if np.isfinite(array).all():
+        return array.tolist()
+    values = array.astype(object)
+    values[~np.isfinite(array)] = None
+    return values.tolist()
 
 
 def check_method(method):
     """Return ``method`` if it is known, else raise OrientationError."""
     if method not in METHODS:
-        fail('method', 'must be one of ' + ', '.join(METHODS), repr(method))
+        fail('method', 'must be one of ' + ', '.join(METHODS), shown(method))
     return method
 
 
-def _positive(name, value):
+def _positive(name, value, low=0.0, high=None, unit=''):
+    """Return ``value`` as a float if it is a finite number > 0 within [low, high]."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
             or not np.isfinite(value) or value <= 0:
         fail(name, 'must be a finite number > 0', repr(value))
-    return float(value)
+    value = float(value)
+    if value < low or (high is not None and value > high):
+        bounds = (f'from {limit_text(low)} to {limit_text(high)}' if low else
+                  f'at most {limit_text(high)}')
+        fail(name, f'must be {bounds} {unit}'.rstrip(), repr(value))
+    return value
+
+
+def _duration(value):
+    return _positive('duration', value, MIN_DURATION, MAX_DURATION, 's')
 
 
 def sample_times(samples=None, duration=None, rate=None):
@@ -134,11 +173,11 @@ def sample_times(samples=None, duration=None, rate=None):
         if n < 2 or n > MAX_SAMPLES:
             fail('samples', f'must be a whole number from 2 to {MAX_SAMPLES}', repr(samples))
     if rate is not None:
-        rate = _positive('rate', rate)
+        rate = _positive('rate', rate, MIN_RATE, MAX_RATE, 'Hz')
         if duration is None and samples is not None:
             fail('samples', 'give samples with duration, or duration with rate, not samples '
                  'with rate', f'samples={samples!r}, rate={rate!r}')
-        duration = _positive('duration', 1.0 if duration is None else duration)
+        duration = _duration(1.0 if duration is None else duration)
         count = round(duration * rate) + 1
         if count > MAX_SAMPLES:
             fail('duration', f'duration·rate + 1 must be at most {MAX_SAMPLES} samples',
@@ -151,7 +190,7 @@ def sample_times(samples=None, duration=None, rate=None):
                  f'samples={samples!r}, duration·rate + 1 = {count}')
         t = np.arange(count) / rate
         return t, float(t[-1]), rate
-    duration = _positive('duration', 1.0 if duration is None else duration)
+    duration = _duration(1.0 if duration is None else duration)
     n = DEFAULT_SAMPLES if samples is None else int(samples)
     return np.linspace(0.0, duration, n), duration, None
 
@@ -242,17 +281,19 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
     samples : int, optional, keyword-only
         Alone: N samples over 1 s; with ``duration``: N samples over [0, duration].
     duration : float, optional, keyword-only
-        s. With ``rate``: N = round(duration·rate) + 1 samples at t_i = i/rate.
+        s, from ``MIN_DURATION`` (1e-6) to ``MAX_DURATION`` (1e6). With ``rate``:
+        N = round(duration·rate) + 1 samples at t_i = i/rate.
     rate : float, optional, keyword-only
-        Hz.
+        Hz, from ``MIN_RATE`` (1e-6) to ``MAX_RATE`` (1e6).
     euler_seq : str, optional, keyword-only
         The sequence of ``lin_euler`` (default: the one start or goal was written in,
         else ``xyz`` = rpy).
     orthonormalize : bool, keyword-only
         Project non-orthonormal matrices (det > 0) onto SO(3) instead of refusing them.
     max_velocity, max_acceleration : float, optional, keyword-only
-        Limits on |ω| (rad/s) and |α| (rad/s²). ``trapezoidal`` is shaped by them; every
-        profile is checked against them and refused if it exceeds them.
+        Limits on |ω| (rad/s) and |α| (rad/s²), > 0 and at most ``MAX_LIMIT`` (1e9).
+        ``trapezoidal`` is shaped by them; every profile is checked against them and refused
+        if it exceeds them.
 
     Returns
     -------
@@ -275,9 +316,11 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
     if euler_seq:
         # Checked whatever the method, so that a mistyped sequence is never silently unused.
         _euler_sequence((), euler_seq)
-    v_max = None if max_velocity is None else _positive('max_velocity', max_velocity)
+    v_max = None if max_velocity is None else _positive('max_velocity', max_velocity,
+                                                        high=MAX_LIMIT, unit='rad/s')
     a_max = None if max_acceleration is None else _positive('max_acceleration',
-                                                            max_acceleration)
+                                                            max_acceleration,
+                                                            high=MAX_LIMIT, unit='rad/s²')
     t, span, rate = sample_times(samples, duration, rate)
     keys = parse_keys(start, goal, waypoints, orthonormalize)
     quats = interpolate.shortest_path(np.array([k.quaternion for k in keys]))
@@ -312,7 +355,12 @@ def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples
     q /= _norms(q)[:, None]
 
     pos = np.array([k.position for k in keys])
-    positions = pos[seg] + h.v[:, None] * (pos[seg + 1] - pos[seg])
+    # The weighted mean, clipped to its ends: finite whatever finite positions the keys have
+    # (a + h·(b − a) overflows for a = −b = 1e308).
+    a, b = pos[seg], pos[seg + 1]
+    with np.errstate(over='ignore'):
+        positions = np.clip((1 - h.v[:, None]) * a + h.v[:, None] * b, np.minimum(a, b),
+                            np.maximum(a, b))
     chords = _norms(np.diff(q, axis=0))
     speed = chordal_speed(q, chords)
     w_norm = _norms(omega)

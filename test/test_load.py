@@ -11,9 +11,8 @@ from support import fifo_allowed
 
 # The measurement is bench/load.py's (bench/stream.py's subscriber, the plan clients),
 # run short here; the bench prints the full figures.
-BENCH = pathlib.Path(__file__).resolve().parents[1] / 'bench' / 'load.py'
-sys.path.insert(0, str(BENCH.parent))
-import load  # noqa: E402,I100
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+from bench import load  # noqa: E402,I100
 
 RATE = 1000.0
 # Every process here has the node's Fast DDS profile (conftest.py): without it, each
@@ -95,9 +94,10 @@ def realtime_rounds(tmp_path_factory):
     out = tmp_path_factory.mktemp('load_realtime') / 'figures.json'
     # The bench in a process of its own: it puts itself (the subscriber) at SCHED_FIFO.
     done = subprocess.run(
-        [sys.executable, str(BENCH), '--realtime', str(REALTIME_PRIORITY), '--duration',
+        [sys.executable, '-m', 'bench.load', '--realtime', str(REALTIME_PRIORITY), '--duration',
          str(DURATION), '--rounds', '1', '--clients', str(CLIENTS), '--depth',
-         str(DEPTH), '--json', str(out)], capture_output=True, text=True, timeout=300)
+         str(DEPTH), '--json', str(out)], cwd=ROOT, capture_output=True, text=True,
+        timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     figures = json.loads(out.read_text())
     return figures['unloaded'][0], figures['loaded'][0]

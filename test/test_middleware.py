@@ -1,6 +1,5 @@
 """The node's Fast DDS profile: when it is used, that Fast DDS obeys it, what it cuts (issue 5)."""
 import os
-import pathlib
 import random
 import signal
 import subprocess
@@ -13,8 +12,7 @@ import rclpy
 from support import NODE, plan_helper, wait
 
 # What participants joining do to the stream is bench/join.py's measurement, run short.
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'bench'))
-import join  # noqa: E402,I100
+from bench import join  # noqa: E402,I100
 
 VARIABLE = middleware.VARIABLES[0]
 # How long the listeners' wake-ups are counted, s.

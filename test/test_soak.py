@@ -1,13 +1,9 @@
 """A 30-second soak of the node: loop-mode streaming with recording (issue 5)."""
-import pathlib
-import sys
-
 import pytest
 import rclpy
 
 # The soak is bench/soak.py's, run short here (the bench runs 10 minutes).
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'bench'))
-import soak  # noqa: E402,I100
+from bench import soak  # noqa: E402,I100
 
 SECONDS = 30.0
 RUN_SECONDS = 7.5

@@ -23,8 +23,38 @@ def _parse(parser, argv):
 
 
 def _fail(prog, message, status=2):
-    sys.stderr.write(f'{prog}: error: {message}\n')
+    # rcl and rclpy word some errors over several lines; the contract is one.
+    text = '; '.join(line.strip() for line in str(message).splitlines() if line.strip())
+    sys.stderr.write(f'{prog}: error: {text}\n')
     return status
+
+
+def split_ros_args(argv):
+    """
+    Split a command line into its own arguments and its ``--ros-args ... [--]`` sections.
+
+    Parameters
+    ----------
+    argv : list of str
+        The arguments after the sub-command name.
+
+    Returns
+    -------
+    tuple of (list of str, list of str)
+        The arguments for the sub-command's parser, and the sections for rcl (each with
+        its ``--ros-args``), which are all rcl is given.
+
+    """
+    own, ros, inside = [], [], False
+    for arg in argv:
+        if arg == '--ros-args':
+            inside = True
+            ros.append(arg)
+        elif inside and arg == '--':
+            inside = False
+        else:
+            (ros if inside else own).append(arg)
+    return own, ros
 
 
 def info_parser():
@@ -103,12 +133,13 @@ def _interrupt(signum, frame):
 
 def replay_main(argv=None):
     """
-    Run ``orient-traj replay BAG [options]``; return the exit status.
+    Run ``orient-traj replay BAG [options] [--ros-args ...]``; return the exit status.
 
     Parameters
     ----------
     argv : list of str, optional
-        The arguments after ``replay`` (default: ``sys.argv[1:]``).
+        The arguments after ``replay`` (default: ``sys.argv[1:]``); rcl is given only
+        their ``--ros-args`` sections, so ``--remap`` renames the bag's topics alone.
 
     Returns
     -------
@@ -117,6 +148,7 @@ def replay_main(argv=None):
 
     """
     parser = replay_parser()
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else list(argv))
     args, status = _parse(parser, argv)
     if args is None:
         return status
@@ -129,7 +161,7 @@ def replay_main(argv=None):
             result = bag_replay.replay(
                 args.bag, rate=args.rate, loop=args.loop, topics=args.topics, remap=remap,
                 clock=args.clock, start_offset=args.start_offset, delay=args.delay,
-                wait=args.wait, warn=lambda text: sys.stderr.write(
+                wait=args.wait, ros_args=ros_args, warn=lambda text: sys.stderr.write(
                     f'{parser.prog}: warning: {text}\n'))
         finally:
             signal.signal(signal.SIGTERM, previous)

@@ -9,15 +9,20 @@ a file that ends before its summary is rewritten from its readable records (the 
 is kept beside it as ``<file>.truncated``), then ``metadata.yaml`` is written again from
 what the files hold, as rosbag2 writes it.
 
+Names and values from the bag are shown with their control characters escaped as Python
+writes them in a string literal, so that a crafted bag cannot drive the terminal or forge a line.
+
 """
 import datetime
 import os
 
 from mcap.writer import CompressionType, Writer
 
+from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
-from orient_traj.bag.reader import BagReader
+from orient_traj.bag.reader import BagReader, resolve_bag
 from orient_traj.bag.writer import bag_metadata, CHUNK_SIZE, dump_yaml, write_metadata_yaml
+from orient_traj.errors import printable as _shown
 import yaml
 
 # rosbag2's format_bag_meta_data: continuation lines start under the first value.
@@ -50,21 +55,42 @@ def _is_service_event(name, type_name):
             and '/srv/' in type_name and type_name.endswith('_Event'))
 
 
-def _counts_disagree(reader):
-    declared = {entry['topic_metadata']['name']: entry['message_count']
-                for entry in reader.metadata_yaml.get('topics_with_message_count') or ()}
-    found = {name: topic.message_count for name, topic in reader.topics.items()}
-    return declared != found
+def _declared_counts(info):
+    """Return metadata.yaml's message count by topic, or None if it is not such a list."""
+    declared = {}
+    for entry in info.get('topics_with_message_count') or ():
+        topic = entry.get('topic_metadata') if isinstance(entry, dict) else None
+        name = topic.get('name') if isinstance(topic, dict) else None
+        count = entry.get('message_count') if isinstance(name, str) else None
+        if not isinstance(count, int) or isinstance(count, bool):
+            return None
+        declared[name] = count
+    return declared
+
+
+def _counts_warning(reader):
+    entries = reader.metadata_yaml.get('topics_with_message_count')
+    declared = _declared_counts(reader.metadata_yaml) if isinstance(
+        entries, (list, type(None))) else None
+    if declared is None:
+        return ('Warning: metadata.yaml topics_with_message_count is not a list of topics '
+                'with counts; `orient-traj info --reindex` rewrites it')
+    if declared != {name: topic.message_count for name, topic in reader.topics.items()}:
+        return ('Warning: metadata.yaml counts differ from the file; '
+                '`orient-traj info --reindex` rewrites it')
+    return None
 
 
 def _recorded_distro(reader):
     # A lone .mcap from rosbag2 (or from us) carries the bag metadata in a record.
     text = reader.metadata.get('rosbag2', {}).get('serialized_metadata', '')
     try:
-        recorded = yaml.safe_load(text) if text else None
+        recorded = safe_yaml.load(
+            text, f'{reader.path}: metadata record rosbag2: serialized_metadata') if text else None
     except yaml.YAMLError:
         recorded = None
-    return recorded.get('ros_distro', '') if isinstance(recorded, dict) else ''
+    distro = recorded.get('ros_distro', '') if isinstance(recorded, dict) else ''
+    return distro if isinstance(distro, str) else ''
 
 
 def info(path):
@@ -87,18 +113,18 @@ def info(path):
     distro = (reader.metadata_yaml or {}).get('ros_distro') or _recorded_distro(reader)
     if os.path.isdir(reader.path):
         # rosbag2 counts the whole directory (rcutils_calculate_directory_size).
-        size = sum(entry.stat().st_size for entry in os.scandir(reader.path)
-                   if entry.is_file())
+        size = sum(entry.stat(follow_symlinks=False).st_size
+                   for entry in os.scandir(reader.path) if entry.is_file(follow_symlinks=False))
     else:
         size = details[0]['size']
     start, end = reader.start_ns, reader.end_ns
     lines = [
-        'Files:             ' + INDENT.join(
+        'Files:             ' + INDENT.join(_shown(
             os.path.relpath(item['path'], reader.path) if item['path'] != reader.path
-            else os.path.basename(item['path']) for item in details),
+            else os.path.basename(item['path'])) for item in details),
         f'Bag size:          {_size(size)}',
         'Storage id:        mcap',
-        f'ROS Distro:        {distro or "unknown"}',
+        f'ROS Distro:        {_shown(distro or "unknown")}',
     ]
     if start is None:
         lines += ['Duration:          0.000000000s', 'Start:             (no messages)',
@@ -112,36 +138,38 @@ def info(path):
                 if _is_service_event(name, topic.type)]
     lines.append(f'Messages:          {sum(topic.message_count for topic in topics)}')
     lines.append('Topic information: ' + INDENT.join(
-        f'Topic: {topic.name} | Type: {topic.type} | Count: {topic.message_count} | '
-        f'Serialization Format: {topic.serialization_format}' for topic in topics))
+        f'Topic: {_shown(topic.name)} | Type: {_shown(topic.type)} | '
+        f'Count: {topic.message_count} | '
+        f'Serialization Format: {_shown(topic.serialization_format)}' for topic in topics))
     lines.append(f'Service:           {len(services)}')
     lines.append('Service information: ' + (INDENT + '  ').join(
-        f'Service: {topic.name[:-len(SERVICE_EVENT_SUFFIX)]} | '
-        f'Type: {topic.type[:-len("_Event")]} | Event Count: {topic.message_count} | '
-        f'Serialization Format: {topic.serialization_format}' for topic in services))
+        f'Service: {_shown(topic.name[:-len(SERVICE_EVENT_SUFFIX)])} | '
+        f'Type: {_shown(topic.type[:-len("_Event")])} | Event Count: {topic.message_count} | '
+        f'Serialization Format: {_shown(topic.serialization_format)}' for topic in services))
     for name, record in reader.metadata.items():
         if name == 'rosbag2':
             continue  # the bag metadata once more; shown above
-        lines.append(f'Metadata {name}:')
-        key_width = max((len(key) for key in record), default=0)
-        lines += [f'  {key:<{key_width}} : {value}' for key, value in record.items()]
+        lines.append(f'Metadata {_shown(name)}:')
+        shown = [(_shown(key), _shown(value)) for key, value in record.items()]
+        key_width = max((len(key) for key, _ in shown), default=0)
+        lines += [f'  {key:<{key_width}} : {value}' for key, value in shown]
     for item in details:
         if item['truncated']:
             lines.append(
-                f'Warning: {os.path.basename(item["path"])} was cut short (writer killed?): '
+                f'Warning: {_shown(os.path.basename(item["path"]))} was cut short '
+                f'(writer killed?): '
                 f'read up to its last complete chunk, {item["readable_bytes"]} of '
                 f'{item["size"]} bytes; `orient-traj info --reindex` repairs it')
     if reader.metadata_yaml is None and os.path.isdir(reader.path):
         lines.append('Warning: no metadata.yaml; `orient-traj info --reindex` writes it')
-    elif reader.metadata_yaml is not None and _counts_disagree(reader):
-        lines.append('Warning: metadata.yaml counts differ from the file; '
-                     '`orient-traj info --reindex` rewrites it')
+    elif reader.metadata_yaml is not None and _counts_warning(reader):
+        lines.append(_counts_warning(reader))
     return '\n'.join(lines)
 
 
 def _unique(path):
     candidate, number = path, 1
-    while os.path.exists(candidate):
+    while os.path.lexists(candidate):
         number += 1
         candidate = f'{path}.{number}'
     return candidate
@@ -149,8 +177,11 @@ def _unique(path):
 
 def _repair(reader, index, path, serialized_metadata):
     header = reader.file_details[index]['header']
-    temporary = path + '.reindex.tmp'
-    with open(temporary, 'wb') as stream:
+    temporary = _unique(path + '.reindex.tmp')
+    # O_EXCL | O_NOFOLLOW: a link planted under that name in the bag is never written through.
+    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                         | getattr(os, 'O_NOFOLLOW', 0) | getattr(os, 'O_CLOEXEC', 0), 0o644)
+    with os.fdopen(descriptor, 'wb') as stream:
         writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.NONE)
         writer.start(profile=header.profile, library=header.library)
         schema_ids, channel_ids = {}, {}
@@ -175,6 +206,20 @@ def _repair(reader, index, path, serialized_metadata):
     return kept
 
 
+def _check_alone(path, bag_dir):
+    """Refuse to make a bag of one file whose directory's metadata.yaml names other files."""
+    if not os.path.lexists(os.path.join(bag_dir, 'metadata.yaml')):
+        return
+    files, info = resolve_bag(bag_dir)
+    if info is None:
+        return  # an unreadable metadata.yaml: rewriting it is the repair
+    real = os.path.realpath(path)
+    if [name for _, name in files] != [real]:
+        raise BagError(f'{path}: --reindex of a single file must be of a bag of that file '
+                       f'alone, got a metadata.yaml listing {len(files)} files: give the bag '
+                       f'directory {bag_dir}')
+
+
 def reindex(path):
     """
     Repair a bag directory's files if cut short and rewrite its ``metadata.yaml``.
@@ -182,7 +227,8 @@ def reindex(path):
     Parameters
     ----------
     path : str
-        The bag directory, or one ``.mcap`` file: its directory becomes a bag of that file.
+        The bag directory, or one ``.mcap`` file: its directory becomes a bag of that file
+        (refused if the directory's ``metadata.yaml`` lists other files).
 
     Returns
     -------
@@ -193,6 +239,8 @@ def reindex(path):
     reader = BagReader(path)
     # A file given alone makes, with its directory, a bag of that one file.
     bag_dir = reader.path if os.path.isdir(reader.path) else os.path.dirname(reader.path)
+    if bag_dir != reader.path:
+        _check_alone(reader.path, bag_dir)
     if not reader.topics:
         raise BagError(f'{bag_dir}: truncated beyond use: no channel is readable')
     files = [(os.path.relpath(item['path'], bag_dir), item['start'], item['end'],

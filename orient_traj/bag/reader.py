@@ -9,24 +9,79 @@ serialized bytes as recorded.  A file without its summary (the writer was killed
 by scanning its records up to the last complete chunk; ``truncated`` then says so.
 Anything else raises a one-line :class:`~orient_traj.bag.errors.BagError`.
 
+A bag is a file we did not write, so before anything is opened or allocated: the files
+``metadata.yaml`` names must be regular files inside the bag directory (symlinks resolved),
+each once; its YAML (and the QoS YAML of every channel) has no aliases, bounded size and
+depth (:mod:`orient_traj.bag.safe_yaml`); every record must fit in its file and every
+chunk in its record; a chunk's declared uncompressed size is checked against
+:data:`MAX_CHUNK_BYTES` and :data:`MAX_CHUNK_RATIO` before it is inflated, and inflating
+stops at that size.  Messages are read one chunk at a time, in log-time order, never all at
+once.
+
 """
 import collections
+import errno
 import glob
 import heapq
+import io
 import os
+import stat
 import struct
+import zlib
 
+import lz4.frame
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import breakup_chunk, StreamReader
+from mcap.opcode import Opcode
+from mcap.records import (Channel, ChunkIndex, Footer, Header, Message, Metadata,
+                          MetadataIndex, Schema, Statistics)
+from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
+from orient_traj.errors import printable
 import yaml
+import zstandard
 
 MAGIC = b'\x89MCAP0\r\n'
+#: The most bytes one chunk may inflate to, whatever its compression.
+MAX_CHUNK_BYTES = 512 * 2 ** 20
+#: The most a chunk may inflate relative to its stored bytes (beyond :data:`MIN_CHUNK_LIMIT`).
+MAX_CHUNK_RATIO = 1000
+#: A chunk may always inflate to this many bytes.
+MIN_CHUNK_LIMIT = 2 ** 20
+#: The most message bytes held at once: chunks that overlap in time are read together.
+MAX_LOADED_BYTES = 2 ** 30
+#: The longest ``metadata.yaml`` read, in bytes.
+MAX_METADATA_YAML_BYTES = safe_yaml.MAX_YAML_CHARS
+#: The longest ``offered_qos_profiles`` YAML of a channel, in characters.
+MAX_QOS_CHARS = 2 ** 20
+
+_HEAD = struct.Struct('<BQ')  # a record's opcode and length
+_FOOTER_LENGTH = 20
+# A chunk's start and end time, uncompressed size and CRC, and its compression's length.
+_CHUNK_HEAD = struct.Struct('<QQQII')
+_LONGEST_COMPRESSION = 64
+_MESSAGE_HEAD = 22
+_READERS = {Opcode.CHANNEL: Channel.read, Opcode.CHUNK_INDEX: ChunkIndex.read,
+            Opcode.FOOTER: Footer.read, Opcode.HEADER: Header.read,
+            Opcode.METADATA: Metadata.read, Opcode.METADATA_INDEX: MetadataIndex.read,
+            Opcode.SCHEMA: Schema.read, Opcode.STATISTICS: Statistics.read}
+_KINDS = ((stat.S_ISDIR, 'a directory'), (stat.S_ISFIFO, 'a FIFO'),
+          (stat.S_ISCHR, 'a character device'), (stat.S_ISBLK, 'a block device'),
+          (stat.S_ISSOCK, 'a socket'))
 
 #: One recorded message: topic name, type name, serialized bytes, log time in ns.
 RecordedMessage = collections.namedtuple('RecordedMessage', 'topic type data log_time')
+
+# Where messages are: a chunk or a message outside any chunk (``loose``), with its time range.
+_Block = collections.namedtuple('_Block', 'offset start end loose')
+
+
+class _Cut(Exception):
+    """The file ends inside a record (a crashed writer), or a record overruns its section."""
+
+
+class _Garbled(Exception):
+    """A complete record does not parse; the message says why."""
 
 
 class TopicInfo:
@@ -72,125 +127,504 @@ def _parse_qos(path, channel):
     text = channel.metadata.get('offered_qos_profiles', '')
     if not text:
         return []
+    name = f'{path}: channel {channel.topic!r}: offered_qos_profiles'
     try:
-        profiles = yaml.safe_load(text)
+        profiles = safe_yaml.load(text, name, MAX_QOS_CHARS)
     except yaml.YAMLError:
         profiles = None
     if not isinstance(profiles, list) or not all(isinstance(p, dict) for p in profiles):
-        raise BagError(f'{path}: channel {channel.topic}: offered_qos_profiles is not a YAML '
-                       f'list of profiles, got {text[:60]!r}')
+        raise BagError(f'{name}: must be a YAML list of profiles, got {text[:60]!r}')
     return profiles
 
 
-class _File:
-    """One MCAP file: its channels, schemas, metadata records and messages."""
+def _kind(mode):
+    return next((what for test, what in _KINDS if test(mode)), 'not a regular file')
 
-    def __init__(self, path):
+
+def open_regular(path, shown=None):
+    """
+    Open `path` for reading in binary if it is a regular file; never block on a FIFO.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    shown : str, optional
+        How to name it in the message (default: `path`).
+
+    Returns
+    -------
+    io.BufferedReader
+        The open file.
+
+    Raises
+    ------
+    BagError
+        If it is a directory, a FIFO, a device or a socket.
+
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, 'O_CLOEXEC', 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise BagError(f'{shown or path}: must be a regular file, got {_kind(mode)}')
+        return os.fdopen(fd, 'rb')
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _check_file(path, shown):
+    """Refuse before opening it a bag file that is no regular file (a FIFO would block)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as err:
+        what = ('a symlink loop' if os.path.islink(path) and err.errno == errno.ELOOP
+                else 'a dangling symlink' if os.path.islink(path) else err.strerror)
+        raise BagError(f'{shown}: must be a readable regular file, got {what}') from err
+    if not stat.S_ISREG(mode):
+        raise BagError(f'{shown}: must be a regular file, got {_kind(mode)}')
+
+
+def _inside(root, name, where):
+    """Return the real path of bag file `name` if it stays inside the bag directory `root`."""
+    if not isinstance(name, str) or not name or '\0' in name:
+        raise BagError(f'{where}: must be a file name relative to the bag directory, got '
+                       f'{name!r}')
+    if os.path.isabs(name):
+        raise BagError(f'{where}: must be relative to the bag directory, not absolute, got '
+                       f'{name!r}')
+    real = os.path.realpath(os.path.join(root, name))
+    if real == root or os.path.commonpath([root, real]) != root:
+        raise BagError(f'{where}: must stay inside the bag directory (symlinks resolved), got '
+                       f'{name!r}')
+    return real
+
+
+def _check_metadata_yaml(info, yaml_path):
+    """Refuse the values of ``metadata.yaml`` that the reader and ``--reindex`` use."""
+    names = info['relative_file_paths']
+    if not isinstance(names, list):
+        raise BagError(f'{yaml_path}: relative_file_paths must be a list of file names, got '
+                       f'{str(names)[:60]!r}')
+    distro = info.get('ros_distro')
+    if distro is not None and not isinstance(distro, str):
+        raise BagError(f'{yaml_path}: ros_distro must be a name, got {str(distro)[:60]!r}')
+    custom = info.get('custom_data')
+    scalar = (str, int, float, bool)
+    if custom is not None and not (isinstance(custom, dict) and all(
+            isinstance(key, scalar) and (value is None or isinstance(value, scalar))
+            for key, value in custom.items())):
+        raise BagError(f'{yaml_path}: custom_data must map names to strings, got '
+                       f'{str(custom)[:60]!r}')
+
+
+def _read_metadata_yaml(path, root):
+    """Return ``rosbag2_bagfile_information`` of bag `path`, or None if absent or unreadable."""
+    yaml_path = os.path.join(path, 'metadata.yaml')
+    if not os.path.lexists(yaml_path):
+        return None
+    real = _inside(root, 'metadata.yaml', yaml_path)
+    _check_file(yaml_path, yaml_path)
+    with open_regular(real, yaml_path) as stream:
+        raw = stream.read(MAX_METADATA_YAML_BYTES + 1)
+    if len(raw) > MAX_METADATA_YAML_BYTES:
+        raise BagError(f'{yaml_path}: must be at most {MAX_METADATA_YAML_BYTES} bytes, got '
+                       f'more')
+    try:
+        document = safe_yaml.load(raw.decode('utf-8'), yaml_path)
+    except (yaml.YAMLError, UnicodeDecodeError):
+        return None  # a half-written file: the glob below finds the files
+    info = document.get('rosbag2_bagfile_information') if isinstance(document, dict) else None
+    if not isinstance(info, dict) or 'relative_file_paths' not in info:
+        return None
+    storage = info.get('storage_identifier', '')
+    if storage != 'mcap':
+        raise BagError(f'{path}: storage {storage!r} is not supported: only mcap bags')
+    _check_metadata_yaml(info, yaml_path)
+    return info
+
+
+def resolve_bag(path):
+    """
+    Return the files of a bag and its ``metadata.yaml``, checking each file but opening none.
+
+    Parameters
+    ----------
+    path : str
+        A bag directory or an ``.mcap`` file (absolute).
+
+    Returns
+    -------
+    files : list of (str, str)
+        Each file as shown (the bag directory joined with its name) and its real path.
+    info : dict or None
+        ``rosbag2_bagfile_information`` of ``metadata.yaml``, if it is readable.
+
+    Raises
+    ------
+    BagError
+        For a path that is no bag, a file name that leaves the bag or is listed twice, a
+        file that is not regular, a hostile or malformed ``metadata.yaml``.
+
+    """
+    if os.path.isfile(path):
+        return [(path, path)], None
+    if not os.path.isdir(path):
+        raise BagError(f'{path}: no such bag: not a directory or an .mcap file')
+    root = os.path.realpath(path)
+    yaml_path = os.path.join(path, 'metadata.yaml')
+    info = _read_metadata_yaml(path, root)
+    if info is not None:
+        files, seen = [], {}
+        for index, name in enumerate(info['relative_file_paths']):
+            where = f'{yaml_path}: relative_file_paths[{index}]'
+            real = _inside(root, name, where)
+            if real in seen:
+                raise BagError(f'{where}: must name each file once, got {name!r} again (as '
+                               f'relative_file_paths[{seen[real]}])')
+            seen[real] = index
+            files.append((os.path.join(path, name), real, where))
+        if all(os.path.lexists(shown) for shown, _, _ in files):
+            for shown, _, where in files:
+                _check_file(shown, f'{where} {os.path.basename(shown)!r}')
+            return [(shown, real) for shown, real, _ in files], info
+    found = []
+    for shown in sorted(glob.glob(os.path.join(glob.escape(path), '*.mcap'))):
+        where = f'{path}: {os.path.basename(shown)!r}'
+        real = _inside(root, os.path.basename(shown), where)
+        _check_file(shown, where)
+        found.append((shown, real))
+    if not found:
+        raise BagError(f'{path}: not a bag: no readable metadata.yaml and no .mcap file')
+    return found, info
+
+
+def _read(stream, count):
+    data = stream.read(count)
+    if len(data) != count:
+        raise _Cut
+    return data
+
+
+def _heads(stream, start, end):
+    """Yield the offset, opcode and length of each record from `start` to `end`."""
+    offset = start
+    while offset < end:
+        stream.seek(offset)
+        opcode, length = _HEAD.unpack(_read(stream, _HEAD.size))
+        if length > end - offset - _HEAD.size:
+            raise _Cut
+        yield offset, opcode, length
+        offset += _HEAD.size + length
+
+
+def _parse(opcode, body):
+    """Parse a record body with mcap's record classes; a garbled one raises `_Garbled`."""
+    stream = ReadDataStream(io.BytesIO(body))
+    try:
+        if opcode == Opcode.MESSAGE:
+            if len(body) < _MESSAGE_HEAD:
+                raise _Garbled(f'a message record of {len(body)} bytes, shorter than its '
+                               f'{_MESSAGE_HEAD}-byte header')
+            return Message.read(stream, len(body))
+        # Bytes after the known fields are allowed: MCAP records may grow new fields.
+        return _READERS[opcode](stream)
+    except (McapError, struct.error, UnicodeDecodeError, ValueError) as err:
+        raise _Garbled(f'a {Opcode(opcode).name.lower()} record that does not parse '
+                       f'({type(err).__name__})') from err
+
+
+def _inflate(compression, data, size):
+    """Decompress `data` to `size` bytes at most; return None if it is not exactly that."""
+    try:
+        if compression == 'zstd':
+            out = bytearray()
+            with zstandard.ZstdDecompressor().stream_reader(data) as reader:
+                while len(out) <= size:
+                    part = reader.read(size + 1 - len(out))
+                    if not part:
+                        break
+                    out += part
+        else:
+            out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    except (zstandard.ZstdError, RuntimeError, ValueError, EOFError):
+        return None
+    return bytes(out) if len(out) == size else None
+
+
+class _File:
+    """One MCAP file: its channels, schemas, metadata records and where its messages are."""
+
+    def __init__(self, path, real=None):
         self.path = path
-        self.size = os.path.getsize(path)
+        self._real = real or path
+        self._label = printable(path)
         self.truncated = False
-        self.readable_bytes = self.size
         self.header = None
+        with open_regular(self._real, self._label) as stream:
+            self.size = os.fstat(stream.fileno()).st_size
+            self.readable_bytes = self.size
+            magic = stream.read(len(MAGIC))
+            if magic != MAGIC:
+                found = 'an empty file' if not magic else f'{magic[:8]!r}'
+                raise BagError(f'{self._label}: not an MCAP file: expected the MCAP magic, '
+                               f'found {found}')
+            if not self._read_summary(stream):
+                self._scan(stream)
+        if self.header is None:
+            raise BagError(f'{self._label}: truncated beyond use: not even the MCAP header is '
+                           f'complete ({self.size} bytes)')
+
+    def _clear(self):
         self.schemas = {}
         self.channels = {}
         self.metadata = {}
         self.counts = collections.Counter()
         self.start = None
         self.end = None
-        self._messages = None
-        with open(path, 'rb') as stream:
-            magic = stream.read(len(MAGIC))
-        if magic != MAGIC:
-            found = 'an empty file' if not magic else f'{magic[:8]!r}'
-            raise BagError(f'{path}: not an MCAP file: expected the MCAP magic, found {found}')
-        if not self._read_summary():
-            self._scan()
-        if self.header is None:
-            raise BagError(f'{path}: truncated beyond use: not even the MCAP header is complete '
-                           f'({self.size} bytes)')
+        self.blocks = []
 
-    def _read_summary(self):
-        stream = open(self.path, 'rb')
+    def _corrupt(self, offset, why):
+        return BagError(f'{self._label}: corrupt MCAP record at byte {offset}: {why}')
+
+    def _record_at(self, stream, offset, opcode, end):
+        """Read and parse the one record of `opcode` at `offset`, which must end by `end`."""
+        if not len(MAGIC) <= offset < end:
+            raise _Cut
+        _, found, length = next(_heads(stream, offset, end))
+        if found != opcode:
+            raise _Cut
+        return _parse(opcode, _read(stream, length))
+
+    def _read_summary(self, stream):
+        """Take the summary section if complete; return False to scan the file instead."""
+        self._clear()
+        footer_at = self.size - len(MAGIC) - _HEAD.size - _FOOTER_LENGTH
+        if footer_at < len(MAGIC):
+            return False
         try:
-            reader = SeekingReader(stream, record_size_limit=self.size)
-            summary = reader.get_summary()
-            self.header = reader.get_header()
-            if summary is None or summary.statistics is None or (
-                    summary.statistics.message_count and not summary.chunk_indexes):
+            footer = self._record_at(stream, footer_at, Opcode.FOOTER, self.size - len(MAGIC))
+            if _read(stream, len(MAGIC)) != MAGIC or not (
+                    len(MAGIC) < footer.summary_start <= footer_at):
                 return False
-            self.schemas = dict(summary.schemas)
-            self.channels = dict(summary.channels)
-            for record in reader.iter_metadata():
-                self.metadata[record.name] = dict(record.metadata)
-        except (McapError, OSError, ValueError, EOFError, KeyError, IndexError,
-                struct.error):
+            statistics, chunks, indexes = None, [], []
+            for offset, opcode, length in _heads(stream, footer.summary_start, footer_at):
+                if opcode not in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.STATISTICS,
+                                  Opcode.CHUNK_INDEX, Opcode.METADATA_INDEX):
+                    continue
+                record = _parse(opcode, _read(stream, length))
+                if opcode == Opcode.SCHEMA:
+                    self.schemas[record.id] = record
+                elif opcode == Opcode.CHANNEL:
+                    self.channels[record.id] = record
+                elif opcode == Opcode.STATISTICS:
+                    statistics = record
+                elif opcode == Opcode.CHUNK_INDEX:
+                    chunks.append(record)
+                else:
+                    indexes.append(record)
+            if statistics is None or (statistics.message_count and not chunks):
+                return False
+            self.header = self._record_at(stream, len(MAGIC), Opcode.HEADER,
+                                          footer.summary_start)
+            for index in indexes:
+                record = self._record_at(stream, index.offset, Opcode.METADATA,
+                                         footer.summary_start)
+                self.metadata.setdefault(record.name, dict(record.metadata))
+        except (_Cut, _Garbled):
             self.header = None
             return False
-        finally:
-            stream.close()
-        stats = summary.statistics
-        for channel_id, count in stats.channel_message_counts.items():
+        if not self._take_chunk_indexes(chunks, footer.summary_start):
+            self.header = None
+            return False
+        for channel_id, count in statistics.channel_message_counts.items():
             self.counts[channel_id] = count
-        if stats.message_count:
-            self.start, self.end = stats.message_start_time, stats.message_end_time
+        if statistics.message_count:
+            self.start, self.end = statistics.message_start_time, statistics.message_end_time
         return True
 
-    def _take(self, record, messages):
-        if isinstance(record, Message):
-            messages.append(record)
-            self.counts[record.channel_id] += 1
-            time = record.log_time
-            self.start = time if self.start is None else min(self.start, time)
-            self.end = time if self.end is None else max(self.end, time)
-        elif isinstance(record, Schema):
+    def _take_chunk_indexes(self, chunks, end):
+        """Keep the chunks of the summary if they lie apart in the data section."""
+        reach = len(MAGIC)
+        for chunk in sorted(chunks, key=lambda chunk: chunk.chunk_start_offset):
+            offset = chunk.chunk_start_offset
+            if (offset < reach or chunk.chunk_length > end - offset
+                    or chunk.message_start_time > chunk.message_end_time):
+                return False
+            reach = offset + chunk.chunk_length
+            self.blocks.append(_Block(offset, chunk.message_start_time, chunk.message_end_time,
+                                      False))
+        return True
+
+    def _scan(self, stream):
+        """Read the records in file order up to the footer or the first incomplete one."""
+        self._clear()
+        self.truncated = True
+        self.readable_bytes = len(MAGIC)
+        try:
+            for offset, opcode, length in _heads(stream, len(MAGIC), self.size):
+                if opcode in _READERS or opcode in (Opcode.MESSAGE, Opcode.CHUNK):
+                    self._take(stream, offset, opcode, length)
+                self.readable_bytes = offset + _HEAD.size + length
+                if opcode == Opcode.FOOTER:
+                    self.truncated = False
+                    break
+        except _Cut:
+            pass  # the end of what the crashed writer left complete
+
+    def _take(self, stream, offset, opcode, length):
+        if opcode == Opcode.CHUNK:
+            messages = self._chunk(stream, offset, length, MAX_LOADED_BYTES, self._define)
+            if messages:
+                self.blocks.append(_Block(offset, min(m.log_time for m in messages),
+                                          max(m.log_time for m in messages), False))
+            for message in messages:
+                self._count(message)
+            return
+        try:
+            record = _parse(opcode, _read(stream, length))
+        except _Garbled as err:
+            raise self._corrupt(offset, err) from None
+        if opcode == Opcode.MESSAGE:
+            self._check_channel(offset, record)
+            self._count(record)
+            self.blocks.append(_Block(offset, record.log_time, record.log_time, True))
+        elif opcode == Opcode.METADATA:
+            self.metadata.setdefault(record.name, dict(record.metadata))
+        elif opcode == Opcode.HEADER and offset == len(MAGIC):
+            self.header = record
+        else:
+            self._define(record)
+
+    def _define(self, record):
+        if isinstance(record, Schema):
             self.schemas[record.id] = record
         elif isinstance(record, Channel):
             self.channels[record.id] = record
-        elif isinstance(record, Metadata):
-            self.metadata.setdefault(record.name, dict(record.metadata))
-        elif isinstance(record, Header):
-            self.header = record
 
-    def _scan(self):
+    def _count(self, message):
+        self.counts[message.channel_id] += 1
+        time = message.log_time
+        self.start = time if self.start is None else min(self.start, time)
+        self.end = time if self.end is None else max(self.end, time)
+
+    def _check_channel(self, offset, message):
+        if message.channel_id not in self.channels:
+            raise self._corrupt(offset, f'a message on channel id {message.channel_id}, which '
+                                        f'no channel record defines')
+
+    def _chunk(self, stream, offset, length, budget, define=None):
+        """
+        Return the messages of the chunk at `offset`, inflated within the limits.
+
+        `budget` is the most bytes it may inflate to now; `define` takes the chunk's schemas
+        and channels (while scanning).
+
+        """
+        stream.seek(offset + _HEAD.size)
+        fixed = _CHUNK_HEAD.size + 8
+        if length < fixed:
+            raise self._corrupt(offset, f'a chunk record of {length} bytes')
+        start, end, size, crc, name_length = _CHUNK_HEAD.unpack(_read(stream, _CHUNK_HEAD.size))
+        if name_length > min(_LONGEST_COMPRESSION, length - fixed):
+            raise self._corrupt(offset, f'a chunk compression name of {name_length} bytes')
+        compression = _read(stream, name_length).decode('utf-8', 'replace')
+        (stored,) = struct.unpack('<Q', _read(stream, 8))
+        if stored > length - fixed - name_length:
+            raise self._corrupt(offset, f'chunk data of {stored} bytes overrunning the '
+                                        f'{length}-byte record')
+        if compression not in ('', 'zstd', 'lz4'):
+            raise self._corrupt(offset, f'chunk compression {compression!r} (not supported: '
+                                        f"'', 'zstd' or 'lz4')")
+        if compression:
+            limit = min(MAX_CHUNK_BYTES, max(MIN_CHUNK_LIMIT, MAX_CHUNK_RATIO * stored))
+            if size > limit:
+                raise BagError(
+                    f'{self._label}: chunk at byte {offset}: uncompressed size must be at most '
+                    f'{limit} bytes ({MAX_CHUNK_RATIO} times its {stored} stored bytes, at most '
+                    f'{MAX_CHUNK_BYTES}), got {size}')
+        if (size if compression else stored) > budget:
+            raise BagError(
+                f'{self._label}: chunk at byte {offset}: chunks overlapping in time must hold at '
+                f'most {MAX_LOADED_BYTES} bytes of messages at once, got more')
+        data = _read(stream, stored)
+        if compression:
+            data = _inflate(compression, data, size)
+            if data is None:
+                raise self._corrupt(offset, f'a {compression} chunk that does not inflate to '
+                                            f'its {size} bytes')
+        if crc and zlib.crc32(data) != crc:
+            raise self._corrupt(offset, 'a chunk whose CRC does not match')
         messages = []
-        self.truncated = True
-        with open(self.path, 'rb') as stream:
-            reader = StreamReader(stream, emit_chunks=True, record_size_limit=self.size)
-            try:
-                for record in reader.records:
-                    if isinstance(record, Chunk):
-                        inner = breakup_chunk(record, validate_crc=True)
-                        for item in inner:
-                            self._take(item, messages)
-                    else:
-                        self._take(record, messages)
-                    self.readable_bytes = stream.tell()
-                    if isinstance(record, Footer):
-                        self.truncated = False
-            except (McapError, ValueError, EOFError, UnicodeDecodeError, MemoryError,
-                    struct.error):
-                pass  # the end of what the crashed writer left complete
-        messages.sort(key=lambda message: message.log_time)
-        self._messages = messages
+        try:
+            for inner, opcode, inner_length in _heads(io.BytesIO(data), 0, len(data)):
+                if opcode not in (Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL):
+                    continue
+                body = data[inner + _HEAD.size:inner + _HEAD.size + inner_length]
+                record = _parse(opcode, body)
+                if opcode != Opcode.MESSAGE:
+                    if define is not None:
+                        define(record)
+                    continue
+                self._check_channel(offset, record)
+                if not start <= record.log_time <= end:
+                    raise self._corrupt(offset, f'a message at {record.log_time} ns outside '
+                                                f'its chunk [{start}, {end}] ns')
+                messages.append(record)
+        except _Cut:
+            raise self._corrupt(offset, 'a record overrunning its chunk') from None
+        except _Garbled as err:
+            raise self._corrupt(offset, err) from None
+        return messages
+
+    def _load(self, stream, block, budget):
+        try:
+            opcode, length = _HEAD.unpack(self._at(stream, block.offset, _HEAD.size))
+            if length > self.size - block.offset - _HEAD.size or opcode != (
+                    Opcode.MESSAGE if block.loose else Opcode.CHUNK):
+                raise _Cut
+            if not block.loose:
+                return self._chunk(stream, block.offset, length, budget)
+            message = _parse(opcode, _read(stream, length))
+        except _Cut:
+            raise self._corrupt(block.offset, 'no complete chunk where the index says one '
+                                              'is') from None
+        except _Garbled as err:
+            raise self._corrupt(block.offset, err) from None
+        self._check_channel(block.offset, message)
+        return [message]
+
+    @staticmethod
+    def _at(stream, offset, count):
+        stream.seek(offset)
+        return _read(stream, count)
 
     def topic_of(self, channel_id):
         return self.channels[channel_id].topic
 
     def iter_messages(self, topics):
+        """Yield the messages of `topics` (None: all) in log-time order, a chunk at a time."""
         wanted = {cid for cid, channel in self.channels.items()
                   if topics is None or channel.topic in topics}
-        if self._messages is not None:
-            for message in self._messages:
-                if message.channel_id in wanted:
-                    yield message
+        if not wanted or not self.blocks:
             return
-        if not wanted:
-            return
-        with open(self.path, 'rb') as stream:
-            reader = SeekingReader(stream, record_size_limit=self.size)
-            names = [self.channels[cid].topic for cid in wanted]
-            for _, _, message in reader.iter_messages(topics=names, log_time_order=True):
-                yield message
+        with open_regular(self._real, self._label) as stream:
+            # A chunk is read when the time reaches its start; its messages wait in the queue.
+            queue = [(block.start, 0, (order,), block) for order, block in enumerate(self.blocks)]
+            heapq.heapify(queue)
+            loaded = 0
+            while queue:
+                _, is_message, order, item = heapq.heappop(queue)
+                if is_message:
+                    loaded -= len(item.data)
+                    yield item
+                    continue
+                for index, message in enumerate(
+                        self._load(stream, item, MAX_LOADED_BYTES - loaded)):
+                    if message.channel_id in wanted:
+                        loaded += len(message.data)
+                        heapq.heappush(queue, (message.log_time, 1, order + (index,), message))
 
 
 class BagReader:
@@ -221,9 +655,9 @@ class BagReader:
 
     def __init__(self, path):
         self.path = os.path.abspath(os.fspath(path))
-        self.metadata_yaml = None
-        self.files = self._resolve()
-        self._files = [_File(name) for name in self.files]
+        resolved, self.metadata_yaml = resolve_bag(self.path)
+        self.files = [shown for shown, _ in resolved]
+        self._files = [_File(shown, real) for shown, real in resolved]
         self.truncated = any(item.truncated for item in self._files)
         self.topics = {}
         self.metadata = {}
@@ -234,7 +668,7 @@ class BagReader:
                     schema = item.schemas.get(channel.schema_id)
                     topic = TopicInfo(
                         channel.topic, schema.name if schema else '', channel.message_encoding,
-                        _parse_qos(item.path, channel),
+                        _parse_qos(printable(item.path), channel),
                         channel.metadata.get('topic_type_hash', ''),
                         schema.encoding if schema else '',
                         schema.data.decode('utf-8', 'replace') if schema else '',
@@ -243,34 +677,6 @@ class BagReader:
                 topic.message_count += item.counts.get(channel_id, 0)
             for name, record in item.metadata.items():
                 self.metadata.setdefault(name, record)
-
-    def _resolve(self):
-        path = self.path
-        if os.path.isfile(path):
-            return [path]
-        if not os.path.isdir(path):
-            raise BagError(f'{path}: no such bag: not a directory or an .mcap file')
-        yaml_path = os.path.join(path, 'metadata.yaml')
-        if os.path.isfile(yaml_path):
-            try:
-                with open(yaml_path, encoding='utf-8') as stream:
-                    info = yaml.safe_load(stream)['rosbag2_bagfile_information']
-                storage = info.get('storage_identifier', '')
-                names = list(info['relative_file_paths'])
-            except (yaml.YAMLError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
-                info = None
-            if info is not None:
-                if storage != 'mcap':
-                    raise BagError(f'{path}: storage {storage!r} is not supported: only mcap bags')
-                self.metadata_yaml = info
-                files = [os.path.join(path, name) for name in names]
-                missing = [name for name in files if not os.path.isfile(name)]
-                if not missing:
-                    return files
-        files = sorted(glob.glob(os.path.join(glob.escape(path), '*.mcap')))
-        if not files:
-            raise BagError(f'{path}: not a bag: no readable metadata.yaml and no .mcap file')
-        return files
 
     @property
     def message_count(self):

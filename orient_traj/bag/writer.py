@@ -28,6 +28,8 @@ it to the operating system, so a SIGKILL loses at most that much.  A write error
 disk, unwritable directory) is reported once through ``on_error(message)`` (default: the
 ``orient_traj.bag`` logger) and the writer then drops everything silently; the chunks
 already written stay readable (``orient-traj info --reindex`` recovers them).
+``message_count`` counts the messages whose chunk reached the operating system (what the
+file holds), ``lost_count`` those the error kept from it.
 
 The file follows rosbag2's MCAP storage plugin (``rosbag2_storage_mcap/src/
 mcap_storage.cpp``, Jazzy): profile ``ros2``, chunks without compression, channels with
@@ -39,15 +41,18 @@ final metadata record ``rosbag2`` whose ``serialized_metadata`` is the bag metad
 
 """
 import atexit
+import contextlib
 import json
 import logging
 import os
 import queue
 import re
+import tempfile
 import threading
 import time
 import weakref
 
+from mcap.opcode import Opcode
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 from orient_traj.bag import schema
@@ -64,6 +69,8 @@ BATCH_INTERVAL = 0.01
 CHUNK_SIZE = 256 * 1024
 # rosbag2 writes this starting time for a bag without messages (time_point::max()).
 EMPTY_START = 2 ** 63 - 1
+# The first byte of an MCAP chunk record.
+_CHUNK_OPCODE = bytes([Opcode.CHUNK])
 
 _LOG = logging.getLogger('orient_traj.bag')
 _OPEN_WRITERS = weakref.WeakSet()
@@ -249,14 +256,25 @@ def write_metadata_yaml(bag_dir, metadata):
 
     """
     path = os.path.join(bag_dir, METADATA_FILE)
-    temporary = path + '.tmp'
-    with open(temporary, 'w', encoding='utf-8') as stream:
-        stream.write(dump_yaml({'rosbag2_bagfile_information': metadata}))
-    os.replace(temporary, path)
+    # A fresh name made with O_EXCL: a link planted in the bag under a fixed temporary name
+    # would otherwise be written through.
+    descriptor, temporary = tempfile.mkstemp(prefix=METADATA_FILE + '.', suffix='.tmp',
+                                             dir=bag_dir)
+    try:
+        os.fchmod(descriptor, 0o644)
+        with open(descriptor, 'w', encoding='utf-8') as stream:
+            stream.write(dump_yaml({'rosbag2_bagfile_information': metadata}))
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        raise
 
 
 class _Topic:
-    __slots__ = ('name', 'type', 'qos', 'hash', 'channel_id', 'count')
+    # count: messages known to be in the file (their chunk was handed to the operating
+    # system); pending: messages in the chunk being built, or written but not yet flushed.
+    __slots__ = ('name', 'type', 'qos', 'hash', 'channel_id', 'count', 'pending')
 
     def __init__(self, name, type_name, qos):
         self.name = name
@@ -265,6 +283,45 @@ class _Topic:
         self.hash = schema.type_hash(type_name)
         self.channel_id = None
         self.count = 0
+        self.pending = 0
+
+
+class _Stream:
+    """
+    The bag file as the MCAP writer sees it, unbuffered.
+
+    A write that returns has reached the operating system, and one that raises (a full
+    disk) reached it only in part.
+
+    ``on_chunk()`` is called once a whole chunk record has been written: the messages it
+    holds are in the file from then on (the MCAP writer writes a chunk record alone).
+
+    """
+
+    def __init__(self, file, on_chunk):
+        self.file = file
+        self._on_chunk = on_chunk
+
+    def write(self, data):
+        view = memoryview(data)
+        while view:
+            view = view[self.file.write(view):]
+        if bytes(data[:1]) == _CHUNK_OPCODE:
+            self._on_chunk()
+        return len(data)
+
+    def tell(self):
+        return self.file.tell()
+
+    def flush(self):
+        self.file.flush()
+
+    def close(self):
+        self.file.close()
+
+    @property
+    def closed(self):
+        return self.file.closed
 
 
 def _describe(err):
@@ -311,9 +368,14 @@ class BagWriter:
         self._put = self._queue.put
         self._stream = None
         self._writer = None
+        # Messages that will never reach the file: dropped by write() after the error (the
+        # caller's thread), and those of the queue and the chunk the error lost (this one's).
+        self._refused = 0
+        self._lost = 0
         try:
             os.makedirs(self.path, exist_ok=True)
-            self._stream = open(os.path.join(self.path, self.file_name), 'wb')
+            self._stream = _Stream(open(os.path.join(self.path, self.file_name), 'wb',
+                                        buffering=0), self._commit)
             self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE,
                                   compression=CompressionType.NONE)
             self._writer.start(profile='ros2',
@@ -363,7 +425,10 @@ class BagWriter:
             Log and publish time in ns (the header stamp).
 
         """
-        if self._closed or self.error is not None:
+        if self._closed:
+            return
+        if self.error is not None:
+            self._refused += 1
             return
         try:
             entry = self._topics[topic]
@@ -424,8 +489,20 @@ class BagWriter:
 
     @property
     def message_count(self):
-        """Count the messages written so far (by the background thread)."""
+        """
+        Count the messages that reached the file so far.
+
+        A message counts once the chunk holding it has been handed to the operating system
+        (at each flush, and whenever a chunk fills up), so after a write error this is what
+        the file holds, not what was written to it.
+
+        """
         return sum(topic.count for topic in self._order)
+
+    @property
+    def lost_count(self):
+        """Count the messages given to `write` that a write error kept from the file."""
+        return self._lost + self._refused
 
     def __enter__(self):
         return self
@@ -444,6 +521,10 @@ class BagWriter:
     def _fail(self, err):
         if self.error is not None:
             return
+        # What was not flushed is not in the file (at most the chunk being written).
+        for topic in self._order:
+            self._lost += topic.pending
+            topic.pending = 0
         self.error = err
         self._report(f'recording {self.path}: {_describe(err)}; streaming goes on without '
                      'recording')
@@ -460,12 +541,20 @@ class BagWriter:
                       'topic_type_hash': topic.hash})
 
     def _write_message(self, topic, data, stamp_ns):
+        # Pending first: the chunk may fill up and be written with this message in it (and if
+        # writing it fails, the message is lost with it).
+        topic.pending += 1
         self._writer.add_message(topic.channel_id, stamp_ns, data, stamp_ns, 0)
-        topic.count += 1
         if self._start is None or stamp_ns < self._start:
             self._start = stamp_ns
         if self._end is None or stamp_ns > self._end:
             self._end = stamp_ns
+
+    def _commit(self):
+        # A chunk record reached the file: every pending message was in it.
+        for topic in self._order:
+            topic.count += topic.pending
+            topic.pending = 0
 
     def _flush_now(self):
         self._writer.flush()
@@ -474,11 +563,13 @@ class BagWriter:
         self._writer.add_metadata(name, data)
 
     def _metadata(self):
+        # Written only when every message reaches the file: pending ones count.
+        counts = [topic.count + topic.pending for topic in self._order]
         return bag_metadata(
-            [(self.file_name, self._start, self._end, self.message_count)],
+            [(self.file_name, self._start, self._end, sum(counts))],
             [{'name': topic.name, 'type': topic.type, 'offered_qos_profiles': topic.qos,
-              'type_description_hash': topic.hash, 'message_count': topic.count}
-             for topic in self._order])
+              'type_description_hash': topic.hash, 'message_count': count}
+             for topic, count in zip(self._order, counts)])
 
     def _next_batch(self, deadline):
         try:
@@ -511,6 +602,8 @@ class BagWriter:
                         item[0](*item[1:])
                     except Exception as err:  # noqa: B902 - failures stay in this thread
                         self._fail(err)
+                elif item[0] == self._write_message:
+                    self._lost += 1
             if self.error is not None:
                 deadline = None
                 continue
@@ -518,7 +611,7 @@ class BagWriter:
                 deadline = time.monotonic() + interval
             if running and deadline is not None and time.monotonic() >= deadline:
                 try:
-                    self._writer.flush()
+                    self._flush_now()
                 except Exception as err:  # noqa: B902 - failures stay in this thread
                     self._fail(err)
                 deadline = None

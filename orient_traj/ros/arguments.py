@@ -1,8 +1,11 @@
 """Launch arguments read as rcl will read them, so that what it cannot read is one line of ours."""
 import math
+import os
 import re
+import stat
 
-from orient_traj.errors import fail
+from orient_traj.errors import clip, fail, shown as shown_value
+from orient_traj.ros.params import MAX_PATH
 import yaml
 
 # Flags of a --ros-args section whose value is the next argument.
@@ -20,6 +23,15 @@ _BOOLS = frozenset('y Y yes Yes YES true True TRUE on On ON '
                    'n N no No NO false False FALSE off Off OFF'.split())
 _INTEGER = re.compile(r'[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
 _SPECIAL_DOUBLE = re.compile(r'[+-]?\.(inf|Inf|INF)|\.(nan|NaN|NAN)')
+# A params file is read whole before rcl reads it again: a regular file of at most this many
+# bytes (the paper's scenario takes a few hundred; 10,000 waypoints of 400 characters fit).
+MAX_PARAMS_FILE = 4 * 1024 * 1024
+# Nesting of YAML mappings and lists, checked on the event stream before anything is built
+# (PyYAML builds nested nodes recursively): node namespaces, ros__parameters and dotted
+# names need a handful of levels. And the values, likewise counted first: PyYAML's nodes
+# take ~1 kB each; 10,000 waypoints and every other parameter need far fewer.
+MAX_YAML_DEPTH = 32
+MAX_YAML_VALUES = 100_000
 
 
 def check(argv):
@@ -98,9 +110,9 @@ def check_override(rule):
     """
     name, assign, text = rule.partition(':=')
     if not assign:
-        fail('-p', 'must be followed by name:=value', repr(rule))
-    documents = _compose(text, name, by_line=False)
-    _check_value(name, documents[0] if documents else None, text)
+        fail('-p', 'must be followed by name:=value', shown_value(rule))
+    documents = _compose(text, clip(name), by_line=False)
+    _check_value(clip(name), documents[0] if documents else None, text)
     return name
 
 
@@ -124,20 +136,50 @@ def check_params_file(path):
         Naming the file, the line and the parameter, the rule and the value.
 
     """
-    where = f'params file {path}'
-    try:
-        with open(path, encoding='utf-8') as file:
-            text = file.read()
-    except (OSError, UnicodeDecodeError) as err:
-        fail(where, 'must be a readable YAML file', str(err))
+    where = f'params file {path if len(path) <= MAX_PATH else clip(path)}'
+    text = _read_params_file(path, where)
     names = []
     for root in _compose(text, where, by_line=True):
         if isinstance(root, yaml.MappingNode):
             _check_nodes(root, where, text, names, wildcard=False)
         elif isinstance(root, yaml.SequenceNode) or _empty(root):
             fail(f'{where}, line {root.start_mark.line + 1}',
-                 f'must map node names to {_PARAMS_KEY}', repr(_shown(root, text)))
+                 f'must map node names to {_PARAMS_KEY}', shown_value(_shown(root, text)))
     return names
+
+
+def _read_params_file(path, where):
+    """Return the text of a regular file of at most `MAX_PARAMS_FILE` bytes, UTF-8."""
+    try:
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below.
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, 'O_CLOEXEC', 0))
+    except (OSError, ValueError) as err:
+        fail(where, 'must be a readable YAML file', str(err))
+    mode = os.fstat(descriptor).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(descriptor)
+        fail(where, 'must be a regular file (not a device, FIFO, socket or directory)',
+             _file_kind(mode))
+    with open(descriptor, 'rb') as file:
+        try:
+            data = file.read(MAX_PARAMS_FILE + 1)
+        except OSError as err:
+            fail(where, 'must be a readable YAML file', str(err))
+    if len(data) > MAX_PARAMS_FILE:
+        fail(where, f'must be at most {MAX_PARAMS_FILE} bytes', f'more than {MAX_PARAMS_FILE}')
+    try:
+        return data.decode('utf-8')
+    except UnicodeDecodeError as err:
+        fail(where, 'must be a readable YAML file', str(err))
+
+
+def _file_kind(mode):
+    for test, kind in ((stat.S_ISDIR, 'a directory'), (stat.S_ISCHR, 'a character device'),
+                       (stat.S_ISBLK, 'a block device'), (stat.S_ISFIFO, 'a FIFO'),
+                       (stat.S_ISSOCK, 'a socket')):
+        if test(mode):
+            return kind
+    return f'mode {stat.filemode(mode)}'
 
 
 def _compose(text, name, *, by_line):
@@ -148,10 +190,23 @@ def _compose(text, name, *, by_line):
         return name if mark is None or not by_line else f'{name}, line {mark.line + 1}'
 
     try:
+        depth = values = 0
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             if isinstance(event, yaml.AliasEvent):
                 fail(at(event.start_mark), 'rcl does not read YAML aliases',
-                     repr('*' + event.anchor))
+                     shown_value('*' + event.anchor))
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_YAML_DEPTH:
+                    fail(at(event.start_mark), f'YAML nesting must be at most {MAX_YAML_DEPTH} '
+                         'levels of mappings and lists', f'more than {MAX_YAML_DEPTH}')
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
+            elif isinstance(event, yaml.ScalarEvent):
+                values += 1
+                if values > MAX_YAML_VALUES:
+                    fail(at(event.start_mark), f'YAML must hold at most {MAX_YAML_VALUES} '
+                         'values', f'more than {MAX_YAML_VALUES}')
         return list(yaml.compose_all(text, Loader=yaml.SafeLoader))
     except yaml.MarkedYAMLError as err:
         problem = err.problem or str(err).splitlines()[0]
@@ -162,7 +217,7 @@ def _compose(text, name, *, by_line):
         if mark is None or mark.line >= len(lines):
             mark = err.context_mark
         shown = lines[mark.line].strip() if mark is not None and mark.line < len(lines) else text
-        fail(at(mark), f'YAML cannot read it ({problem})', repr(shown))
+        fail(at(mark), f'YAML cannot read it ({problem})', shown_value(shown))
     except yaml.YAMLError as err:
         fail(name, 'YAML cannot read it', str(err).splitlines()[0])
 
@@ -175,13 +230,13 @@ def _check_nodes(mapping, where, text, names, *, wildcard):
         if key.value == _PARAMS_KEY:
             if not isinstance(value, yaml.MappingNode):
                 fail(f'{line}: {_PARAMS_KEY}', 'must map parameter names to values',
-                     repr(_shown(value, text)))
+                     shown_value(_shown(value, text)))
             names.extend((name, wildcard) for name in _check_parameters(value, '', where, text))
         elif isinstance(value, yaml.MappingNode):
             _check_nodes(value, where, text, names, wildcard=wildcard or '*' in key.value)
         else:
-            fail(f'{line}: {key.value}', f'must be a node name holding {_PARAMS_KEY}',
-                 repr(_shown(value, text)))
+            fail(f'{line}: {clip(key.value)}', f'must be a node name holding {_PARAMS_KEY}',
+                 shown_value(_shown(value, text)))
 
 
 def _check_parameters(mapping, prefix, where, text):
@@ -195,13 +250,13 @@ def _check_parameters(mapping, prefix, where, text):
         else:
             # rcl reads {} as a parameter without a value.
             if not isinstance(value, yaml.MappingNode):
-                _check_value(f'{line}: {name}', value, _shown(value, text))
+                _check_value(f'{line}: {clip(name)}', value, _shown(value, text))
             yield name
 
 
 def _check_key(key, line, text):
     if not isinstance(key, yaml.ScalarNode):
-        fail(line, 'a key must be a name', repr(_shown(key, text)))
+        fail(line, 'a key must be a name', shown_value(_shown(key, text)))
 
 
 def _check_value(name, node, shown):
@@ -209,27 +264,27 @@ def _check_value(name, node, shown):
     # rcl reads an override of blanks or a comment as unset, but nothing at all as an error.
     if node is None:
         if not shown:
-            fail(name, 'must have a value', repr(shown))
+            fail(name, 'must have a value', shown_value(shown))
         return
     if _empty(node):
-        fail(name, 'must have a value', repr(shown))
+        fail(name, 'must have a value', shown_value(shown))
     if isinstance(node, yaml.MappingNode):
         fail(name, f'must be one value or a [list], not a YAML mapping ({CALL_FORM})',
-             repr(shown))
+             shown_value(shown))
     if isinstance(node, yaml.ScalarNode):
         return
     kinds = set()
     for item in _items(node):
         if isinstance(item, yaml.MappingNode):
             fail(name, f'must be a list of values, not of YAML mappings ({CALL_FORM})',
-                 repr(shown))
+                 shown_value(shown))
         if _empty(item):
-            fail(name, 'every item must have a value', repr(shown))
+            fail(name, 'every item must have a value', shown_value(shown))
         kinds.add(_kind(item))
     if len(kinds) > 1:
         split = any('(' in item.value and ')' not in item.value for item in _items(node))
         fail(name, ONE_TYPE + ('; a comma in [..] splits an unquoted orientation: quote each one'
-                               if split else ''), repr(shown))
+                               if split else ''), shown_value(shown))
 
 
 def _items(sequence):

@@ -1,4 +1,4 @@
-"""ROS messages of a trajectory, built in bulk off the streaming path."""
+"""ROS messages of a trajectory, serialized from templates with numpy."""
 from fractions import Fraction
 import functools
 import struct
@@ -25,6 +25,8 @@ TWIST_FIELDS = ('twist.angular.x', 'twist.angular.y', 'twist.angular.z')
 # distinct from each other and from any small integer or plain text.
 _SEC, _NANOSEC = 0x5EC0_5EC1, 987_654_321
 _AXIS_COLORS = ((0.9, 0.1, 0.1), (0.1, 0.8, 0.1), (0.15, 0.35, 1.0))
+# Messages a `Serialized` makes at once: a few hundred kB, made in well under a ms.
+CHUNK = 1024
 
 
 class Schedule:
@@ -106,7 +108,12 @@ def _layout(msg_type, frame_id, fields):
 
 class Serialized:
     """
-    N serialized messages of one stamped type; the stamp is written at publish time.
+    N serialized messages of one stamped type, made a chunk at a time as they are published.
+
+    Only the value columns are kept (views of the trajectory's arrays where they can be); a
+    message's bytes are written from a template when its chunk of `CHUNK` rows is first
+    asked for, so a run of millions of samples holds no bytes per sample beyond its arrays.
+    The stamp is written at publish time.
 
     Parameters
     ----------
@@ -115,31 +122,66 @@ class Serialized:
     frame_id : str
         ``header.frame_id`` of every message.
     fields : tuple of str
-        Dotted float64 field paths, one per column of `columns`.
-    columns : array_like, shape (N, len(fields))
-        The values, row i for message i.
+        Dotted float64 field paths, one per column of `columns`, in order.
+    *columns : array_like, shape (N, k)
+        The values, row i for message i; the columns of several arrays follow each other.
+    scale : float
+        Every value is multiplied by this (-1 for pingpong's way back).
 
     """
 
-    def __init__(self, msg_type, frame_id, fields, columns):
-        data, self._at, order, offsets = _layout(msg_type, frame_id, tuple(fields))
-        columns = np.asarray(columns, dtype=np.float64).reshape(-1, len(fields))
-        rows = np.tile(np.frombuffer(data, np.uint8), (len(columns), 1))
-        raw = columns.astype(order + 'f8').view(np.uint8).reshape(len(columns), -1, 8)
-        for k, at in enumerate(offsets):
-            rows[:, at:at + 8] = raw[:, k]
+    def __init__(self, msg_type, frame_id, fields, *columns, scale=1.0):
+        data, at, order, offsets = _layout(msg_type, frame_id, tuple(fields))
+        self._parts = [np.asarray(part, dtype=np.float64) for part in columns]
+        if (any(part.ndim != 2 for part in self._parts)
+                or sum(part.shape[1] for part in self._parts) != len(fields)
+                or len({len(part) for part in self._parts}) != 1):
+            raise ValueError(f'{msg_type.__name__}: {len(fields)} columns of one length needed')
         self.msg_type = msg_type
-        self._head = data[:self._at]
+        self._count = len(self._parts[0])
+        self._scale = float(scale)
+        self._order = order
+        self._head = data[:at]
         self._stamp = struct.Struct(order + 'iI')
-        self._tails = np.ascontiguousarray(rows[:, self._at + 8:])
+        self._template = np.frombuffer(data[at + 8:], np.uint8)
+        self._offsets = [offset - at - 8 for offset in offsets]
+        # (first row, rows): the chunk the streaming thread is in.
+        self._chunk = (0, self._rows(0))
+
+    def _rows(self, first):
+        stop = min(first + CHUNK, self._count)
+        rows = np.tile(self._template, (stop - first, 1))
+        parts = [part[first:stop] for part in self._parts]
+        if self._scale != 1.0:
+            parts = [part * self._scale for part in parts]
+        _fill(rows, self._offsets, self._order, *parts)
+        return rows
 
     def __len__(self):
         """Return the number of messages."""
-        return len(self._tails)
+        return self._count
 
     def stamped(self, i, ns):
         """Return message `i` serialized with ``header.stamp`` = `ns` nanoseconds."""
-        return self._head + self._stamp.pack(*divmod(ns, NS_PER_S)) + self._tails[i].tobytes()
+        first, rows = self._chunk
+        if not first <= i < first + len(rows):
+            if not 0 <= i < self._count:
+                raise IndexError(f'message {i} of {self._count}')
+            first = i - i % CHUNK
+            rows = self._rows(first)
+            self._chunk = (first, rows)
+        return (self._head + self._stamp.pack(*divmod(ns, NS_PER_S))
+                + rows[i - first].tobytes())
+
+
+def _fill(rows, offsets, order, *parts):
+    """Write the float64 columns of `parts`, in order, at `offsets` of every row of bytes."""
+    offsets = iter(offsets)
+    for part in parts:
+        raw = part.astype(order + 'f8').view(np.uint8).reshape(part.shape + (8,))
+        for k in range(raw.shape[1]):
+            at = next(offsets)
+            rows[:, at:at + 8] = raw[:, k]
 
 
 def stream(traj, frame_id, *, reverse=False):
@@ -162,14 +204,107 @@ def stream(traj, frame_id, *, reverse=False):
 
     """
     step = -1 if reverse else 1
+    # Views, not copies: the messages are made from them a chunk at a time.
     quats = traj.quaternions[::step]
-    omega = traj.angular_velocity[::step] * step
+    omega = traj.angular_velocity[::step]
     positions = traj.positions[::step]
     return {
-        'pose': Serialized(PoseStamped, frame_id, POSE_FIELDS, np.hstack([positions, quats])),
+        'pose': Serialized(PoseStamped, frame_id, POSE_FIELDS, positions, quats),
         'orientation': Serialized(QuaternionStamped, frame_id, ORIENTATION_FIELDS, quats),
-        'twist': Serialized(TwistStamped, frame_id, TWIST_FIELDS, omega),
+        'twist': Serialized(TwistStamped, frame_id, TWIST_FIELDS, omega, scale=step),
     }
+
+
+class SerializedPath:
+    """
+    The `nav_msgs/Path` of a sampled trajectory serialized with numpy, stamped later.
+
+    The same bytes as ``serialize_message(path(...))`` without making a Python message of
+    every pose (about 1 kB each): one buffer of the CDR, whose stamps `stamped` writes.
+
+    Parameters
+    ----------
+    frame_id : str
+        The parent frame of the path and of every pose.
+    positions : array_like, shape (N, 3)
+        Positions in metres, N >= 1.
+    quaternions : array_like, shape (N, 4)
+        Orientations, x, y, z, w.
+
+    """
+
+    def __init__(self, frame_id, positions, quaternions):
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        quaternions = np.asarray(quaternions, dtype=np.float64).reshape(-1, 4)
+        count = len(positions)
+        if count < 1 or len(quaternions) != count:
+            raise ValueError(f'a path needs N >= 1 positions and quaternions, got {count} and '
+                             f'{len(quaternions)}')
+        sentinel = Restamped.sentinel
+        values = _sentinel(np.arange(14, dtype=np.float64)).reshape(2, 7)
+        data = serialize_message(path(frame_id, sentinel(0), sentinel(np.arange(1, 3)),
+                                      values[:, :3], values[:, 3:]))
+        order = self.order = '<' if data[1] & 1 else '>'
+
+        def find(pattern):
+            at = data.find(pattern)
+            if at < 0 or data.find(pattern, at + 1) >= 0:
+                raise RuntimeError('cannot locate a field of a Path in its CDR')
+            return at
+
+        stamps = [find(struct.pack(order + 'iI', _SEC + k, _NANOSEC)) for k in range(3)]
+        fields = [find(struct.pack(order + 'd', value)) for value in values.ravel().tolist()]
+        head, first, rest = stamps
+        if data[first - 4:first] != struct.pack(order + 'I', 2):
+            raise RuntimeError('cannot locate the pose count of a Path in its CDR')
+        size = len(data) - rest
+        buffer = np.empty(rest + (count - 1) * size, np.uint8)
+        buffer[:rest] = np.frombuffer(data[:rest], np.uint8)
+        buffer[first - 4:first] = np.frombuffer(struct.pack(order + 'I', count), np.uint8)
+        # Pose 0 lies at its own alignment after the count; poses 1.. repeat pose 1's layout.
+        pose_rows = [buffer[first:rest].reshape(1, -1), buffer[rest:].reshape(count - 1, size)]
+        pose_rows[1][:] = np.frombuffer(data[rest:], np.uint8)
+        _fill(pose_rows[0], [at - first for at in fields[:7]], order,
+              positions[:1], quaternions[:1])
+        _fill(pose_rows[1], [at - rest for at in fields[7:]], order,
+              positions[1:], quaternions[1:])
+        self._buffer = buffer
+        self._stamp_at = (head, first, rest)
+        self._rows = pose_rows
+        self._count = count
+
+    def __len__(self):
+        """Return the number of poses."""
+        return self._count
+
+    def stamped(self, stamp_ns, stamps_ns):
+        """
+        Return the serialized path with these stamps.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            ``header.stamp`` of the path, ns.
+        stamps_ns : array_like of int, shape (N,)
+            ``header.stamp`` of each pose, ns.
+
+        Returns
+        -------
+        bytes
+            The CDR of the path.
+
+        """
+        head = self._stamp_at[0]
+        self._buffer[head:head + 8] = np.frombuffer(
+            struct.pack(self.order + 'iI', *divmod(int(stamp_ns), NS_PER_S)), np.uint8)
+        pairs = np.empty(self._count, [('sec', self.order + 'i4'),
+                                       ('nanosec', self.order + 'u4')])
+        pairs['sec'], pairs['nanosec'] = np.divmod(np.asarray(stamps_ns, dtype=np.int64),
+                                                   NS_PER_S)
+        raw = pairs.view(np.uint8).reshape(self._count, 8)
+        self._rows[0][:, :8] = raw[:1]
+        self._rows[1][:, :8] = raw[1:]
+        return self._buffer.tobytes()
 
 
 class Restamped:

@@ -11,6 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.writer import Recorder
+from orient_traj.errors import clip
 from orient_traj.ros import arguments, messages, middleware, params, realtime, spinning
 from orient_traj.ros.plan_server import PlanServer
 from rcl_interfaces.msg import SetParametersResult
@@ -29,6 +30,7 @@ from visualization_msgs.msg import MarkerArray
 
 NODE_NAME = 'orient_traj'
 RCLError = rclpy_implementation.RCLError
+UnknownROSArgsError = rclpy_implementation.UnknownROSArgsError
 NS_PER_S = messages.NS_PER_S
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -63,6 +65,8 @@ SIM_POLL_S = 0.1
 SPIN_CHECK_S = 0.1
 # How long the node waits at start for its ~/plan helper process to offer the service, s.
 PLAN_READY_TIMEOUT_S = 20.0
+# Most poses in a run's ~/path (see start_run).
+MAX_PATH_POSES = 100_000
 
 
 class StartupError(Exception):
@@ -71,6 +75,30 @@ class StartupError(Exception):
 
 class RunError(RuntimeError):
     """A run cannot start now: the message says why."""
+
+
+def refused(err):
+    """
+    Return the one line that says why a run could not be built.
+
+    Parameters
+    ----------
+    err : Exception
+        What `OrientTrajNode.start_run` raised.
+
+    Returns
+    -------
+    str
+        The reason of a refusal of ours as it is; any other failure named by its type.
+
+    """
+    if isinstance(err, (ot.OrientationError, RunError)):
+        return str(err)
+    if isinstance(err, MemoryError):
+        return 'not enough memory to build the run (see README Limits)'
+    text = ' '.join(str(err).split())
+    return f'the run could not be built: {type(err).__name__}' + (
+        f': {clip(text)}' if text else '')
 
 
 def type_name(msg_type):
@@ -99,7 +127,7 @@ class _Run:
 
 class OrientTrajNode(Node):
     """
-    Stream an orientation trajectory and serve plans (INTERFACE section 4).
+    Stream an orientation trajectory and serve plans (README: The ROS 2 node).
 
     Parameters
     ----------
@@ -167,9 +195,10 @@ class OrientTrajNode(Node):
         for line in said:
             self.get_logger().info(line)
         self.get_logger().info(
-            f'ready: {values["method"]}/{values["profile"]} from {values["start"]} to '
-            f'{values["goal"]}, {values["duration"]:g} s at {values["rate"]:g} Hz, mode '
-            f'{values["mode"]}' + ('' if values['autostart'] else '; call ~/start to stream'))
+            f'ready: {values["method"]}/{values["profile"]} from {clip(values["start"])}'
+            f' to {clip(values["goal"])}, {values["duration"]:g} s at '
+            f'{values["rate"]:g} Hz, mode {values["mode"]}'
+            + ('' if values['autostart'] else '; call ~/start to stream'))
         policy = realtime.describe()
         if policy is not None:
             self.get_logger().info(f'real-time: streaming at {policy}; ~/plan answered at '
@@ -179,7 +208,10 @@ class OrientTrajNode(Node):
                 self._waiting_for_clock = True
                 self.get_logger().info('use_sim_time: autostart waits for the first /clock')
             else:
-                self.start_run()
+                try:
+                    self.start_run()
+                except Exception as err:  # noqa: B902 - the node runs on; ~/start may retry
+                    self.get_logger().error(f'autostart refused: {refused(err)}')
 
     def _wait_for_plan_server(self):
         # "ready" means ~/plan too (see PlanServer.wait_ready).
@@ -319,18 +351,24 @@ class OrientTrajNode(Node):
             values = self.values()
             traj, _ = params.plan(values)  # its notes were logged when the values were set
             frame_id = values['frame_id']
+            # Only the arrays are kept: the streamed messages are made a chunk at a time,
+            # the path in one buffer, published once and dropped.
             forward = messages.stream(traj, frame_id)
             backward = (messages.stream(traj, frame_id, reverse=True)
                         if values['mode'] == 'pingpong' else forward)
             run = _Run(self._runs + 1, values, forward, backward)
             placeholder = messages.Restamped.sentinel
-            offsets = messages.Schedule(0, values['rate']).stamp(
-                np.arange(run.count, dtype=np.int64))
-            path = messages.Restamped(messages.path(
-                frame_id, placeholder(0), placeholder(np.arange(run.count)), traj.positions,
-                traj.quaternions), run.count)
             markers = messages.Restamped(
                 messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
+            duration, positions, quaternions = traj.t[-1], traj.positions, traj.quaternions
+            del traj  # t, α and V are not needed from here on
+            # A longer run's ~/path holds MAX_PATH_POSES of its samples, evenly spaced, start
+            # and goal included: it is drawn, and a Path of 2,000,000 poses would be copied
+            # some five times on its way out (160 MB a copy, 650 MB with a long frame_id).
+            kept = (np.arange(run.count, dtype=np.int64) if run.count <= MAX_PATH_POSES
+                    else np.linspace(0, run.count - 1, MAX_PATH_POSES).round().astype(np.int64))
+            path = messages.SerializedPath(frame_id, positions[kept], quaternions[kept])
+            del positions, quaternions
             self._end_run('restarted')
             self._runs = run.number
             if values['record_dir']:
@@ -341,14 +379,17 @@ class OrientTrajNode(Node):
             self._recorder = run.recorder
             start_ns = self.get_clock().now().nanoseconds + LEAD_NS
             run.schedule = messages.Schedule(start_ns, values['rate'])
-            self._publish('path', path.stamped(start_ns + offsets), start_ns)
+            data = path.stamped(start_ns, run.schedule.stamp(kept))
+            del path  # its buffer, before rclpy and the recorder copy the bytes
+            self._publish('path', data, start_ns)
+            del data
             self._publish('markers', markers.stamped([start_ns]), start_ns)
             run.thread = threading.Thread(target=self._stream, args=(run,),
                                           name=f'orient_traj run {run.number}', daemon=True)
             self._run = run
             run.thread.start()
         message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
-                   f'over {traj.t[-1]:g} s, mode {values["mode"]}')
+                   f'over {duration:g} s, mode {values["mode"]}')
         if run.recorder is not None:
             message += (f', recording to {run.recorder.path}' if run.recorder.error is None
                         else ', not recording (see the error above)')
@@ -387,8 +428,8 @@ class OrientTrajNode(Node):
             self._waiting_for_clock = False
             try:
                 self.start_run()
-            except (ot.OrientationError, RunError) as err:
-                self.get_logger().error(f'autostart refused: {err}')
+            except Exception as err:  # noqa: B902 - a clock callback must not raise
+                self.get_logger().error(f'autostart refused: {refused(err)}')
 
     def _run_logger(self):
         # After shutdown the node's logger can no longer reach /rosout; say it on the console.
@@ -398,19 +439,22 @@ class OrientTrajNode(Node):
     def _stream(self, run):
         try:
             self._stream_samples(run)
-        except Exception:
+        except Exception as err:  # noqa: B902 - the run ends; the node and its services stay
             if self.context.ok():
-                raise
-            # SIGINT shut the context down under the thread before destroy_node could stop it.
-            run.end = 'shut down'
+                run.end = f'ended by an error: {refused(err)}'
+            else:
+                # SIGINT shut the context down under the thread before destroy_node could
+                # stop it.
+                run.end = 'shut down'
         finally:
             if run.recorder is not None:
                 run.recorder.close()
         schedule, j = run.schedule, run.published
         span = (schedule.stamp(j - 1) - schedule.start_ns) / NS_PER_S if j else 0.0
         logger = self._run_logger()
-        logger.info(f'run {run.number} {run.end}: {j} samples published, span {span:.6f} s, '
-                    f'{run.late} late ticks')
+        say = logger.error if run.end.startswith('ended by an error') else logger.info
+        say(f'run {run.number} {run.end}: {j} samples published, span {span:.6f} s, '
+            f'{run.late} late ticks')
         recorder = run.recorder
         if recorder is not None:
             line = (f'run {run.number} recorded {recorder.message_count} messages in '
@@ -418,7 +462,8 @@ class OrientTrajNode(Node):
             if recorder.error is None:
                 logger.info(line)
             else:
-                logger.warning(line + ' (recording stopped at the error above)')
+                logger.warning(line + f' (recording stopped at the error above; '
+                               f'{recorder.lost_count} messages lost to it)')
 
     def _stream_samples(self, run):
         clock = self.get_clock()
@@ -477,14 +522,20 @@ class OrientTrajNode(Node):
     # -- services ---------------------------------------------------------------------
 
     def start_callback(self, request, response):
-        """Answer ~/start: (re)start a run with the current parameters."""
+        """
+        Answer ~/start: (re)start a run with the current parameters.
+
+        Whatever stops the run from being built (bad parameters, no clock, no memory for
+        it) is the answer's one-line message with ``success`` false; ~/start always answers.
+
+        """
         try:
             response.message = self.start_run()
             response.success = True
-        except (ot.OrientationError, RunError) as err:
-            response.message = str(err)
+        except Exception as err:  # noqa: B902 - any failure is the answer, not a silence
+            response.message = refused(err)
             response.success = False
-            self.get_logger().error(f'~/start refused: {err}')
+            self.get_logger().error(f'~/start refused: {response.message}')
         return response
 
     def stop_callback(self, request, response):
@@ -513,6 +564,10 @@ def main(args=None):
         _init(argv)
     except ot.OrientationError as err:
         print(f'orient_traj_node: {err}', file=sys.stderr)
+        return 2
+    except UnknownROSArgsError as err:
+        print(f'orient_traj_node: --ros-args: rcl does not know these arguments: '
+              f'{clip(str(err))}', file=sys.stderr)
         return 2
     except RCLError as err:
         # What arguments.check does not foresee: rcl's message, without its trace.

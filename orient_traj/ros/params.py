@@ -5,7 +5,9 @@ import threading
 import warnings
 
 import orient_traj as ot
-from orient_traj.errors import fail
+from orient_traj.errors import clip, fail, shown
+from orient_traj.text import MAX_TEXT
+from orient_traj.trajectory import MAX_WAYPOINTS
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
@@ -15,12 +17,22 @@ MODES = ('once', 'loop', 'pingpong')
 MAX_DURATION = 86400.0
 MAX_RATE = 10000.0
 MAX_LIMIT = 1e9
+# Longest text of a string parameter, checked before it is stored or used. frame_id is a
+# name: ROS's own names (nodes, topics) stop at 255 characters, and tf2 sets no limit of its
+# own; the choices are a few letters; record_dir is a path (PATH_MAX less its NUL, bytes).
+MAX_NAME = 255
+MAX_WORD = 32
+MAX_PATH = 4095
 
 _PLANNING = threading.Lock()
 _STRING = ParameterType.PARAMETER_STRING
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _BOOL = ParameterType.PARAMETER_BOOL
 _STRINGS = ParameterType.PARAMETER_STRING_ARRAY
+
+
+_ORIENTATION_TEXT = (f'orientation text of at most {MAX_TEXT} characters (README: Orientation '
+                     'text)')
 
 
 def _range(high):
@@ -35,13 +47,12 @@ def _words(words):
 SPECS = {
     'start': ('euler_WUW(0, 0, 0)', _STRING,
               'Start orientation, e.g. euler_ZXZ(0, 3*pi/4, -pi/2); a 4x4 matrix(...) '
-              'also gives the start position', 'orientation text (INTERFACE section 1)', None),
+              'also gives the start position', _ORIENTATION_TEXT, None),
     'goal': ('euler_WUW(0, 2.3562, -pi/2)', _STRING,
-             'Goal orientation, same syntax as start', 'orientation text (INTERFACE section 1)',
-             None),
+             'Goal orientation, same syntax as start', _ORIENTATION_TEXT, None),
     'waypoints': ([], _STRINGS,
                   'Orientations passed through between start and goal, in order',
-                  'list of orientation texts', None),
+                  f'at most {MAX_WAYPOINTS} orientation texts', None),
     'method': ('slerp', _STRING, 'Interpolation method', _words(ot.METHODS), None),
     'profile': ('linear', _STRING, 'Time scaling of the path parameter',
                 _words(ot.PROFILES), None),
@@ -50,7 +61,7 @@ SPECS = {
     'rate': (100.0, _DOUBLE, 'Streaming rate in Hz: sample i at run start + i/rate',
              'Hz, > 0', _range(MAX_RATE)),
     'frame_id': ('world', _STRING, 'header.frame_id of every message (the parent frame)',
-                 'non-empty', None),
+                 f'non-empty, at most {MAX_NAME} characters, no NUL', None),
     'mode': ('once', _STRING, 'What a run does at the goal: stop, restart from the start, '
              'or go back to the start', _words(MODES), None),
     'autostart': (False, _BOOL, 'Start a run at launch (else wait for ~/start)', '', None),
@@ -63,8 +74,8 @@ SPECS = {
     'max_acceleration': (0.0, _DOUBLE, 'Angular acceleration limit of the trapezoidal profile '
                          'in rad/s^2 (0: unset)', 'rad/s^2, >= 0', _range(MAX_LIMIT)),
     'record_dir': ('', _STRING, 'Directory each run is recorded into as a bag directory '
-                   '<record_dir>/<run name>/ (empty: off; ~ is expanded)', 'path or empty',
-                   None),
+                   '<record_dir>/<run name>/ (empty: off; ~ is expanded)',
+                   f'path of at most {MAX_PATH} bytes, or empty', None),
 }
 
 NAMES = tuple(SPECS)
@@ -87,6 +98,76 @@ def default(name):
     return Parameter(name, Parameter.Type(type_), value)
 
 
+def text_rule(name, value):
+    """
+    Return why the text of string parameter `name` is too long or holds a NUL, or ``None``.
+
+    Parameters
+    ----------
+    name : str
+        A parameter of `NAMES` whose type is a string or a list of strings.
+    value : str or list of str
+        The value given.
+
+    Returns
+    -------
+    str or None
+        ``name: rule: value``, the value cut as `shown` cuts it.
+
+    """
+    if SPECS[name][1] == _STRINGS:
+        if len(value) > MAX_WAYPOINTS:
+            return f'{name}: at most {MAX_WAYPOINTS} waypoints: got {len(value)}'
+        for k, text in enumerate(value):
+            if len(text) > MAX_TEXT:
+                return (f'{name}[{k}]: orientation text must be at most {MAX_TEXT} '
+                        f'characters: got {len(text)}')
+        return None
+    if name in ORIENTATIONS:
+        if len(value) > MAX_TEXT:
+            return (f'{name}: orientation text must be at most {MAX_TEXT} characters: '
+                    f'got {len(value)}')
+        return None
+    if name == 'record_dir':
+        size = len(value.encode('utf-8', 'surrogatepass'))
+        if size > MAX_PATH:
+            return f'{name}: must be a path of at most {MAX_PATH} bytes: {shown(value)}'
+        rule = 'must be a path without NUL characters'
+    elif name == 'frame_id':
+        return frame_rule(name, value)
+    else:
+        if len(value) > MAX_WORD:
+            return f'{name}: must be at most {MAX_WORD} characters: {shown(value)}'
+        rule = 'must not contain NUL characters'
+    if '\0' in value:
+        return f'{name}: {rule}: {shown(value)}'
+    return None
+
+
+def frame_rule(name, value):
+    """
+    Return why `value` cannot be a frame id, or ``None``: at most `MAX_NAME`, no NUL.
+
+    Parameters
+    ----------
+    name : str
+        What the value is, e.g. ``frame_id`` or ``goal.header.frame_id``.
+    value : str
+        The frame id given.
+
+    Returns
+    -------
+    str or None
+        ``name: rule: value``, the value cut as `shown` cuts it.
+
+    """
+    if len(value) > MAX_NAME:
+        return f'{name}: must be at most {MAX_NAME} characters: {shown(value)}'
+    if '\0' in value:
+        return f'{name}: must not contain NUL characters: {shown(value)}'
+    return None
+
+
 def type_rule(name, value):
     """
     Return the one-line reason a value of the wrong type for `name` is refused.
@@ -104,9 +185,7 @@ def type_rule(name, value):
         ``name: must be <type>: <value>``.
 
     """
-    if isinstance(value, (array.array, tuple)):
-        value = list(value)
-    return f'{name}: must be {_TYPE_WORDS[SPECS[name][1]]}: {value!r}'
+    return f'{name}: must be {_TYPE_WORDS[SPECS[name][1]]}: {shown(value)}'
 
 
 def range_rule(name, value):
@@ -114,7 +193,7 @@ def range_rule(name, value):
     floats = SPECS[name][4]
     if floats and not floats[0].from_value <= value <= floats[0].to_value:
         return (f'{name}: must be within [{floats[0].from_value:g}, {floats[0].to_value:g}]: '
-                f'{value!r}')
+                f'{shown(value)}')
     return None
 
 
@@ -141,10 +220,11 @@ def unknown_rule(name, value):
     head, _, kind = name.partition('.')
     if head in ORIENTATIONS and kind:
         values = ', '.join(map(str, value)) if isinstance(value, list) else '...'
-        hint = f'orientation text is one string in the call form: {head}: {kind}({values})'
+        hint = (f'orientation text is one string in the call form: {head}: {clip(kind)}'
+                f'({clip(values)})')
     else:
         hint = 'its parameters: ' + ', '.join(NAMES)
-    return f'{name}: is not a parameter of orient_traj ({hint}): {value!r}'
+    return f'{clip(name)}: is not a parameter of orient_traj ({hint}): {shown(value)}'
 
 
 def refusal(parameter):
@@ -160,7 +240,7 @@ def refusal(parameter):
     -------
     str or None
         `type_rule` for a value of the wrong type, `range_rule` for a number outside the
-        descriptor's range.
+        descriptor's range, `text_rule` for a text too long.
 
     """
     spec = SPECS.get(parameter.name)
@@ -170,6 +250,8 @@ def refusal(parameter):
         return type_rule(parameter.name, parameter.value)
     if spec[1] == _DOUBLE:
         return range_rule(parameter.name, parameter.value)
+    if spec[1] in (_STRING, _STRINGS):
+        return text_rule(parameter.name, parameter.value)
     return None
 
 
@@ -206,7 +288,7 @@ def coerce(parameter):
 
 def check(values):
     """
-    Check what the core does not: the mode, the frame, finite numbers, the record path.
+    Check what the core does not: text lengths, the mode, the frame, numbers, the record path.
 
     Parameters
     ----------
@@ -219,6 +301,14 @@ def check(values):
         With the one-line reason.
 
     """
+    # Texts first: no rule below may show, nor the core be handed, a text of any length.
+    # Whether record_dir can be made is only known when a run starts (mounts, permissions and
+    # free space change); a run that cannot record logs why and streams on.
+    for name, (_, type_, *_) in SPECS.items():
+        if type_ in (_STRING, _STRINGS):
+            reason = text_rule(name, values[name])
+            if reason:
+                raise ot.OrientationError(reason)
     if values['mode'] not in MODES:
         fail('mode', 'must be ' + _words(MODES), repr(values['mode']))
     if not values['frame_id'].strip():
@@ -226,10 +316,6 @@ def check(values):
     for name in ('duration', 'rate', 'max_velocity', 'max_acceleration'):
         if not math.isfinite(values[name]):
             fail(name, 'must be a finite number', repr(values[name]))
-    # Whether the directory can be made is only known when a run starts (mounts, permissions
-    # and free space change); a run that cannot record logs why and streams on.
-    if '\0' in values['record_dir']:
-        fail('record_dir', 'must be a path without NUL characters', repr(values['record_dir']))
 
 
 def plan(values, *, start=None, goal=None):

@@ -10,6 +10,7 @@ when the node is destroyed, and also when the node's process dies however it die
 at ordinary scheduling even when the node runs at a real-time policy.
 
 """
+import math
 import multiprocessing
 import threading
 import time
@@ -27,6 +28,21 @@ from std_msgs.msg import Header
 
 # How long a parameter change waits for the child to take it, s.
 UPDATE_TIMEOUT_S = 2.0
+# Most poses one answer holds: rclpy sends only Python messages, about 1.2 kB a pose in this
+# process while the answer is built and sent (2.4 GB for a run of ot.MAX_SAMPLES samples,
+# which the node streams from arrays of 80 B a sample).
+MAX_POSES = 200_000
+
+
+def _check_request(request):
+    """Refuse what the request itself holds: its frame ids, its tolerance."""
+    for name, header in (('start', request.start.header), ('goal', request.goal.header)):
+        reason = params.frame_rule(f'{name}.header.frame_id', header.frame_id)
+        if reason:
+            raise ot.OrientationError(reason)
+    if not (math.isfinite(request.tolerance) and request.tolerance >= 0.0):
+        fail('tolerance', 'must be a finite number >= 0 (a plan ends at its goal exactly)',
+             repr(request.tolerance))
 
 
 def answer(values, request, now_ns, logger):
@@ -54,6 +70,16 @@ def answer(values, request, now_ns, logger):
 
     """
     frame_id = values['frame_id']
+    try:
+        _check_request(request)
+        samples = round(values['duration'] * values['rate']) + 1
+        if samples > MAX_POSES:
+            fail('~/plan', f'answers at most {MAX_POSES} poses (the stream takes up to '
+                 f'{ot.MAX_SAMPLES} samples)', f'{values["duration"]:g} s × '
+                 f'{values["rate"]:g} Hz = {samples} samples')
+    except ot.OrientationError as err:
+        logger.error(f'~/plan refused: {err}')
+        return Path(header=Header(stamp=messages.stamp(now_ns), frame_id=frame_id))
     ends = []
     for pose in (request.start.pose, request.goal.pose):
         q = pose.orientation

@@ -12,12 +12,23 @@ bag), ``delay`` (seconds to wait before the first message) and ``wait``: start o
 replayed topic has a matched subscriber, or after ``wait`` seconds (0: at once).  Before
 returning it waits (bounded) until reliable subscribers have acknowledged everything.
 
+The messages are read from the bag, and the ``/clock`` ticks made, as they fall due, so
+memory does not grow with the bag's length or span (each loop reads the bag again).  What
+the bag says is checked before anything is published: a type name must be a message of an
+interface package the ament index lists (it never chooses other code to import), a topic
+name must be valid, its QoS entries what rosbag2 writes; a topic that fails is skipped
+with a one-line warning, or refused if it was asked for by name.
+
 The result holds the messages sent and each one's lateness: the monotonic time when
 ``publish`` returned minus its due time.
 
 """
+import array
 import importlib
 import math
+import os
+import re
+import sys
 import threading
 import time
 import warnings
@@ -25,10 +36,16 @@ import warnings
 import numpy as np
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.reader import BagReader
+from orient_traj.errors import shown
 import rclpy
 from rclpy.duration import Duration, Infinite
+from rclpy.exceptions import InvalidTopicNameException
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.utilities import remove_ros_args
+from rclpy.validate_full_topic_name import validate_full_topic_name
+from rclpy.validate_topic_name import validate_topic_name
 
 NODE_NAME = 'orient_traj_replay'
 CLOCK_TOPIC = '/clock'
@@ -36,32 +53,96 @@ CLOCK_TOPIC = '/clock'
 CLOCK_RATE = 40.0
 #: Longest wait in seconds for reliable subscribers to acknowledge at the end.
 ACK_TIMEOUT = 5.0
+#: Slowest and fastest ``rate``: beyond them a replay is one message or one instant.
+RATE_RANGE = (1e-6, 1e6)
+#: Longest ``start_offset``, ``delay`` and ``wait`` in seconds: a bag's times are unsigned
+#: 64-bit nanoseconds, so no bag spans more (about 584 years).
+MAX_SECONDS = 2 ** 64 / 1e9
+#: Deepest recorded QoS history kept: rclpy hands ``depth`` to rmw as a C ``int``.
+MAX_DEPTH = 2 ** 31 - 1
+#: Message gaps the loop period is the median of (the first ones of the first pass).
+PERIOD_SAMPLES = 100_000
 # Sleep until this close to a due time; the rest is spent yielding, for sub-ms lateness.
 _SPIN_NS = 300_000
+# Longer waits are spent on the stop event (in pieces of at most _WAIT_PIECE seconds), so
+# that setting it ends a long gap at once.
+_EVENT_NS = 20_000_000
+_WAIT_PIECE = 3600.0
 _POLICIES = {
     'history': HistoryPolicy, 'reliability': ReliabilityPolicy,
     'durability': DurabilityPolicy, 'liveliness': LivelinessPolicy,
 }
+_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
+# rosidl's own rules (rosidl_adapter.parser VALID_PACKAGE_NAME_PATTERN and
+# VALID_MESSAGE_NAME_PATTERN): no generated message has another name.
+_PACKAGE_NAME = re.compile(r'(?!.*__)(?!.*_$)[a-z][a-z0-9_]*')
+_MESSAGE_NAME = re.compile(r'[A-Z][A-Za-z0-9]*')
+_INTERFACE_INDEX = os.path.join('share', 'ament_index', 'resource_index', 'rosidl_interfaces')
+# Longest text of a bag's (or a value's) quoted in a message.
+_SHOWN = 80
 
 
-def _duration(entry):
-    nanoseconds = int(entry['sec']) * 10 ** 9 + int(entry['nsec'])
+def _shown(text):
+    """Return `text` as a message quotes it: as is if short and printable, else repr'd."""
+    if isinstance(text, str) and text and len(text) <= _SHOWN and text.isprintable() \
+            and not text.isspace():
+        return text
+    return shown(text)
+
+
+def _refuse(key, rule, value):
+    raise BagError(f'offered_qos_profiles: {key}: {rule}, got {shown(value)}')
+
+
+def _integer(key, value, maximum):
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= maximum:
+        _refuse(key, f'must be an integer from 0 to {maximum}', value)
+    return value
+
+
+def _policy(key, policy, raw):
+    names = [name.lower() for name in policy.__members__]
+    value = None
+    if isinstance(raw, str):
+        value = policy.__members__.get(raw.upper())
+    elif isinstance(raw, int) and not isinstance(raw, bool):
+        try:
+            value = policy(raw)
+        except ValueError:
+            value = None
+    if value is None:
+        _refuse(key, f'must be one of {", ".join(names)} or its number', raw)
+    # rosbag2 records what the graph reported as unknown, and adapts it to the default.
+    return policy.SYSTEM_DEFAULT if value.name == 'UNKNOWN' else value
+
+
+def _duration(key, entry):
+    if not isinstance(entry, dict) or 'sec' not in entry or 'nsec' not in entry:
+        _refuse(key, 'must be a mapping of sec and nsec', entry)
+    seconds = _integer(f'{key}.sec', entry['sec'], 2 ** 64 - 1)
+    nanoseconds = _integer(f'{key}.nsec', entry['nsec'], 2 ** 32 - 1)
+    total = seconds * 10 ** 9 + nanoseconds
     # Foxy-era implementations wrote their own "infinite" (2^31-1 s or more).
-    if nanoseconds >= Infinite.nanoseconds or int(entry['sec']) >= 2 ** 31 - 1:
+    if total >= Infinite.nanoseconds or seconds >= 2 ** 31 - 1:
         return Infinite
-    return Duration(nanoseconds=nanoseconds)
+    return Duration(nanoseconds=total)
 
 
 def qos_from_dict(profile):
     """
     Rebuild an rclpy QoS profile from a rosbag2 metadata entry.
 
+    A key that is missing takes rclpy's default; a value rosbag2 would not have written is
+    refused, so a bag never makes a publisher other than the one it asks for.
+
     Parameters
     ----------
     profile : dict
         ``history``, ``depth``, ``reliability``, ``durability``, ``deadline``, ``lifespan``,
         ``liveliness``, ``liveliness_lease_duration``, ``avoid_ros_namespace_conventions``;
-        policies as names (version 9) or numbers (version 8 and older).
+        policies as names (version 9) or numbers (version 8 and older), durations as
+        mappings of non-negative integer ``sec`` and ``nsec``, ``depth`` an integer from 0
+        to :data:`MAX_DEPTH`.
 
     Returns
     -------
@@ -69,34 +150,56 @@ def qos_from_dict(profile):
         The profile; policies the graph reported as ``unknown`` become the defaults
         (keep last 10), as rosbag2 does when it adapts a recorded offer.
 
+    Raises
+    ------
+    orient_traj.bag.errors.BagError
+        ``offered_qos_profiles: KEY: rule, got value`` for the first bad entry.
+
     """
-    values = {}
-    for key, policy in _POLICIES.items():
-        raw = profile.get(key, 'system_default')
-        try:
-            value = policy(raw) if isinstance(raw, int) else policy[str(raw).upper()]
-        except (KeyError, ValueError):
-            value = policy.SYSTEM_DEFAULT
-        if value.name == 'UNKNOWN':
-            value = policy.SYSTEM_DEFAULT
-        values[key] = value
-    depth = int(profile.get('depth', 0) or 0)
+    if not isinstance(profile, dict):
+        _refuse('profile', 'must be a mapping', profile)
+    values = {key: _policy(key, policy, profile.get(key, 'system_default'))
+              for key, policy in _POLICIES.items()}
+    depth = _integer('depth', profile.get('depth', 0), MAX_DEPTH)
     if values['history'] != HistoryPolicy.KEEP_ALL:
         values['history'] = HistoryPolicy.KEEP_LAST
         depth = depth if depth > 0 else 10
-    return QoSProfile(
-        depth=max(depth, 1), **values,
-        deadline=_duration(profile.get('deadline', {'sec': 0, 'nsec': 0})),
-        lifespan=_duration(profile.get('lifespan', {'sec': 0, 'nsec': 0})),
-        liveliness_lease_duration=_duration(
-            profile.get('liveliness_lease_duration', {'sec': 0, 'nsec': 0})),
-        avoid_ros_namespace_conventions=bool(
-            profile.get('avoid_ros_namespace_conventions', False)))
+    durations = {key: _duration(key, profile.get(key, {'sec': 0, 'nsec': 0}))
+                 for key in _DURATIONS}
+    avoid = profile.get('avoid_ros_namespace_conventions', False)
+    if not isinstance(avoid, bool):
+        _refuse('avoid_ros_namespace_conventions', 'must be true or false', avoid)
+    return QoSProfile(depth=max(depth, 1), **values, **durations,
+                      avoid_ros_namespace_conventions=avoid)
+
+
+def _interface_prefixes():
+    prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+    # Without a sourced ROS, the interfaces are pip-installed into this Python's prefix.
+    prefixes.append(sys.prefix)
+    return [prefix for prefix in prefixes if prefix]
+
+
+def _indexed_messages(package):
+    """Return the message names the ament index lists for `package`, or None."""
+    for prefix in _interface_prefixes():
+        path = os.path.join(prefix, _INTERFACE_INDEX, package)
+        if os.path.isfile(path):
+            with open(path, encoding='utf-8', errors='replace') as stream:
+                lines = stream.read().split()
+            return {line[4:].rpartition('.')[0] for line in lines if line.startswith('msg/')}
+    return None
 
 
 def message_class(type_name):
     """
-    Import the Python class of ``pkg/msg/Type``.
+    Import the Python class of ``pkg/msg/Type``, if it is an installed message.
+
+    The name comes from a file, so it never chooses what to import on its own: the package
+    must be an interface package the ament index lists (``share/ament_index/
+    resource_index/rosidl_interfaces/<pkg>`` under a prefix of ``AMENT_PREFIX_PATH`` or
+    the Python prefix) with ``Type`` among its messages; only ``<pkg>.msg`` is imported,
+    and only a class rosidl generated is returned.
 
     Parameters
     ----------
@@ -108,15 +211,63 @@ def message_class(type_name):
     type
         The generated message class.
 
+    Raises
+    ------
+    orient_traj.bag.errors.BagError
+        One line naming the type and the rule it breaks.
+
     """
-    parts = type_name.split('/')
-    if len(parts) != 3 or not all(parts):
-        raise BagError(f'type: must be pkg/msg/Type, got {type_name!r}')
+    parts = type_name.split('/') if isinstance(type_name, str) else []
+    if len(parts) != 3 or parts[1] != 'msg' or not _PACKAGE_NAME.fullmatch(parts[0]) \
+            or not _MESSAGE_NAME.fullmatch(parts[2]):
+        raise BagError('type: must be a message type pkg/msg/Type (pkg lower_case, Type '
+                       f'CamelCase), got {shown(type_name)}')
+    package, _, name = parts
+    listed = _indexed_messages(package)
+    if listed is None or name not in listed:
+        where = 'is not an interface package' if listed is None else 'has no such message'
+        raise BagError(f'type: {package} {where} in the ament index here, so it cannot be '
+                       f'published, got {type_name!r}')
     try:
-        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+        found = getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError):
-        raise BagError(f'type: {type_name} is not installed here, so it cannot be '
-                       'published') from None
+        found = None
+    metaclass = type(found)
+    if not isinstance(found, type) or metaclass.__name__ != f'Metaclass_{name}' \
+            or not hasattr(metaclass, '_TYPE_SUPPORT') \
+            or not callable(getattr(found, 'get_fields_and_field_types', None)) \
+            or found.__module__.rpartition('.')[0] != f'{package}.msg':
+        raise BagError(f'type: {type_name} has no generated Python message class here, so '
+                       'it cannot be published')
+    return found
+
+
+def check_topic_name(what, name):
+    """
+    Refuse a name no publisher can have, in one line.
+
+    Parameters
+    ----------
+    what : str
+        What the name is, for the message (``remap``, ``topic``).
+    name : str
+        A topic name, absolute or relative to the replay node (``/``).
+
+    Raises
+    ------
+    orient_traj.bag.errors.BagError
+        ``what: NAME is not a valid ROS topic name: rule``.
+
+    """
+    try:
+        validate_topic_name(name)
+        validate_full_topic_name(expand_topic_name(name, NODE_NAME, '/'))
+    except (InvalidTopicNameException, ValueError, TypeError) as err:
+        # rclpy's own text is three lines (name, caret) or names rcl's source file.
+        rule = str(err).splitlines()[0].partition(', at ')[0].rstrip(':')
+        rule = rule.replace('Invalid topic name: ', '').replace(f'{name!r} ', '')
+        raise BagError(f'{what}: {_shown(name)} is not a valid ROS topic name: {rule}') \
+            from None
 
 
 def parse_remap(rules):
@@ -133,12 +284,18 @@ def parse_remap(rules):
     dict of str to str
         Recorded topic name to published topic name.
 
+    Raises
+    ------
+    orient_traj.bag.errors.BagError
+        For a rule without ``:=`` or whose ``TO`` is not a valid topic name.
+
     """
     mapping = {}
     for rule in rules or ():
         source, sep, target = rule.partition(':=')
         if not sep or not source or not target:
             raise BagError(f'remap: must be FROM:=TO, got {rule!r}')
+        check_topic_name('remap', target)
         mapping[source] = target
     return mapping
 
@@ -194,63 +351,130 @@ class ReplayResult:
                 f'max {worst:.3f} ms')
 
 
-def _sleep_until(due_ns):
+def _sleep_until(due_ns, stop):
+    """Return at `due_ns` (monotonic ns), True; or False as soon as `stop` is set."""
     while True:
         remaining = due_ns - time.monotonic_ns()
         if remaining <= 0:
-            return
-        if remaining > _SPIN_NS:
+            return not stop.is_set()
+        if remaining > _EVENT_NS:
+            if stop.wait(min((remaining - _EVENT_NS) / 1e9, _WAIT_PIECE)):
+                return False
+        elif remaining > _SPIN_NS:
             time.sleep((remaining - _SPIN_NS) / 1e9)
         else:
             # time.sleep(0) yields the core yet comes back within microseconds.
             time.sleep(0)
 
 
-def _check_number(name, value, minimum, strict):
+def _check_number(name, value, minimum, strict, maximum=MAX_SECONDS):
     try:
         number = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         number = math.nan
     if not math.isfinite(number) or number < minimum or (strict and number <= minimum):
         rule = f'> {minimum:g}' if strict else f'>= {minimum:g}'
         shown = value if isinstance(value, str) and math.isnan(number) else number
         raise BagError(f'{name}: must be a finite number {rule}, got {shown!r}')
+    if number > maximum:
+        raise BagError(f'{name}: must be at most {maximum:g}, got {number:g}')
     return number
 
 
-def _schedule(reader, names, start_offset, clock):
-    messages = [(m.log_time, names[m.topic], m.data) for m in reader.messages(list(names))]
-    if not messages:
+def _kept(messages, index, first):
+    """Yield ``(log_time, target, data)`` of the messages from `first` (ns) on."""
+    for message in messages:
+        if message.log_time >= first:
+            yield message.log_time, index[message.topic], message.data
+
+
+def _with_ticks(items, first):
+    """
+    Merge /clock ticks (target None) into `items` as they come.
+
+    Ticks fall on ``first + k / CLOCK_RATE`` up to the last item, then on the last item's
+    time; each goes out just before the messages of its instant.
+
+    """
+    step = round(1e9 / CLOCK_RATE)
+    tick, last = first, None
+    for item in items:
+        while tick <= item[0]:
+            yield tick, None, None
+            tick += step
+        last = item[0]
+        yield item
+    if last is not None and tick - step != last:
+        yield last, None, None
+
+
+def _clock_stamp(clock, log_time):
+    seconds, nanoseconds = divmod(log_time, 10 ** 9)
+    if seconds > 2 ** 31 - 1:
+        raise BagError('clock: /clock carries at most 2147483647 s, got a bag time of '
+                       f'{log_time} ns')
+    clock.sec, clock.nanosec = seconds, nanoseconds
+
+
+def _first_kept(reader, index, start_offset):
+    """Return (first ns, messages skipped, the kept stream) of the chosen topics."""
+    messages = reader.messages(list(index))
+    head = next(messages, None)
+    if head is None:
         raise BagError(f'{reader.path}: nothing to replay: no message on '
-                       f'{", ".join(sorted(names))}')
-    first = messages[0][0] + round(start_offset * 1e9)
-    messages = [message for message in messages if message[0] >= first]
-    if not messages:
-        length = (reader.end_ns - reader.start_ns) / 1e9
+                       f'{_listed(index)}')
+    first = head.log_time + round(start_offset * 1e9)
+    skipped = 0
+    while head is not None and head.log_time < first:
+        skipped += 1
+        head = next(messages, None)
+    if head is None:
+        length = ((reader.end_ns or 0) - (reader.start_ns or 0)) / 1e9
         raise BagError(f'start-offset: must be within the bag ({length:.3f} s), '
                        f'got {start_offset:g}')
-    if clock:
-        last = messages[-1][0]
-        step = round(1e9 / CLOCK_RATE)
-        ticks = [(t, None, None) for t in range(first, last + 1, step)]
-        if ticks[-1][0] != last:
-            ticks.append((last, None, None))
-        # Each tick goes out just before the messages of its instant.
-        messages = sorted(ticks + messages, key=lambda item: (item[0], item[1] is not None))
-    return first, messages
+
+    def stream():
+        yield head
+        yield from messages
+    return first, skipped, stream()
+
+
+def _listed(names, most=10):
+    quoted = [_shown(name) for name in list(names)[:most]]
+    more = len(names) - len(quoted)
+    return ', '.join(quoted) + (f' and {more} more' if more > 0 else '') or 'no topic'
+
+
+def _publishable(reader, name, remap):
+    """Return (class, QoS) of a recorded topic, or raise why it cannot be replayed."""
+    info = reader.topics[name]
+    if name not in remap:
+        check_topic_name('topic', name)
+    if info.serialization_format != 'cdr':
+        raise BagError(f'encoding: must be cdr to be published, got '
+                       f'{shown(info.serialization_format)}')
+    if not info.type:
+        raise BagError('type: the channel has no schema, so its type is unknown')
+    cls = message_class(info.type)
+    profiles = info.offered_qos_profiles
+    return cls, qos_from_dict(profiles[0]) if profiles else QoSProfile(depth=10)
 
 
 def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
-           start_offset=0.0, delay=0.0, wait=5.0, stop=None, on_start=None, warn=None):
+           start_offset=0.0, delay=0.0, wait=5.0, stop=None, on_start=None, warn=None,
+           ros_args=None):
     """
     Replay a bag; return a :class:`ReplayResult`.
+
+    The messages are read from the bag as they are due, never all at once; each loop reads
+    the bag again.
 
     Parameters
     ----------
     bag : str
         A bag directory or ``.mcap`` file.
     rate : float, optional
-        Speed factor (2.0 = twice as fast).
+        Speed factor (2.0 = twice as fast), within :data:`RATE_RANGE`.
     loop : bool, optional
         Start again at the end, until ``stop`` is set or Ctrl-C.
     topics : iterable of str, optional
@@ -270,8 +494,12 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
     on_start : callable, optional
         Called with no argument just before the first message.
     warn : callable, optional
-        Called with a one-line message for each recorded topic skipped because its type is
-        not installed here (only when ``topics`` is not given; default: ``warnings.warn``).
+        Called with a one-line message for each recorded topic skipped because it cannot
+        be published here (its type is not an installed message, its name or QoS is not
+        valid; only when ``topics`` is not given; default: ``warnings.warn``).
+    ros_args : list of str, optional
+        The only arguments rcl sees (``--ros-args ...``; default: none, ``sys.argv`` is
+        never read).
 
     Returns
     -------
@@ -279,11 +507,22 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
         Messages sent and their lateness.
 
     """
-    rate = _check_number('rate', rate, 0.0, True)
+    rate = _check_number('rate', rate, 0.0, True, RATE_RANGE[1])
+    if rate < RATE_RANGE[0]:
+        raise BagError(f'rate: must be at least {RATE_RANGE[0]:g}, got {rate:g}')
     start_offset = _check_number('start-offset', start_offset, 0.0, False)
     delay = _check_number('delay', delay, 0.0, False)
     wait = _check_number('wait', wait, 0.0, False)
     remap = dict(remap or {})
+    for target in remap.values():
+        check_topic_name('remap', target)
+    rcl_args = [NODE_NAME] + list(ros_args or ())
+    try:
+        # Parses as rclpy.init will, without rcl's own log line on a mistake.
+        remove_ros_args(rcl_args)
+    except RuntimeError as err:
+        rule = str(err).partition(', at /')[0].replace('Failed to parse ROS arguments: ', '')
+        raise BagError(f'ros-args: {rule}') from None
     reader = BagReader(bag)
     if reader.truncated and reader.message_count == 0:
         raise BagError(f'{reader.path}: truncated before its first complete chunk: no '
@@ -291,37 +530,31 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
     chosen = list(reader.topics) if topics is None else list(dict.fromkeys(topics))
     unknown = [name for name in chosen + list(remap) if name not in reader.topics]
     if unknown:
-        raise BagError(f'topics: {unknown[0]} is not in the bag; it has '
-                       f'{", ".join(reader.topics) or "no topic"}')
-    classes = {}
+        raise BagError(f'topics: {_shown(unknown[0])} is not in the bag; it has '
+                       f'{_listed(reader.topics)}')
+    classes, profiles = {}, {}
     for name in chosen:
         try:
-            classes[name] = message_class(reader.topics[name].type)
+            classes[name], profiles[name] = _publishable(reader, name, remap)
         except BagError as err:
             if topics is not None:
-                raise
-            (warn or warnings.warn)(f'skipping {name}: {err}')
+                raise BagError(f'topics: {_shown(name)}: {err}') from None
+            (warn or warnings.warn)(f'skipping {_shown(name)}: {err}')
     chosen = [name for name in chosen if name in classes]
     if not chosen:
-        raise BagError(f'{reader.path}: nothing to replay: no topic of an installed type')
+        raise BagError(f'{reader.path}: nothing to replay: no topic that can be published '
+                       'here')
     index = {name: position for position, name in enumerate(chosen)}
-    first, schedule = _schedule(reader, index, start_offset, clock)
-    span = schedule[-1][0] - first
-    # A loop starts again one typical message period after the last message.
-    gaps = np.diff([item[0] for item in schedule if item[1] is not None])
-    gaps = gaps[gaps > 0]
-    period = int(np.median(gaps)) if len(gaps) else 0
+    first, skipped, messages = _first_kept(reader, index, start_offset)
+    expected = max(0, sum(reader.topics[name].message_count for name in chosen) - skipped)
 
     context = rclpy.Context()
-    rclpy.init(context=context)
+    rclpy.init(args=rcl_args, context=context)
     node = None
     try:
         node = rclpy.create_node(NODE_NAME, context=context)
-        publishers = []
-        for name in chosen:
-            profiles = reader.topics[name].offered_qos_profiles
-            qos = qos_from_dict(profiles[0]) if profiles else QoSProfile(depth=10)
-            publishers.append(node.create_publisher(classes[name], remap.get(name, name), qos))
+        publishers = [node.create_publisher(classes[name], remap.get(name, name),
+                                            profiles[name]) for name in chosen]
         clock_publisher = clock_class = None
         if clock:
             clock_class = message_class('rosgraph_msgs/msg/Clock')
@@ -330,50 +563,70 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
                 QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         stop = stop or threading.Event()
         # Topics without a message to send need no listener.
-        awaited = [publishers[target] for target in {item[1] for item in schedule}
-                   if target is not None]
+        awaited = [publisher for name, publisher in zip(chosen, publishers)
+                   if reader.topics[name].message_count]
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline and not stop.is_set() and not all(
                 publisher.get_subscription_count() > 0 for publisher in awaited):
             time.sleep(0.01)
         if delay:
-            stop.wait(delay)
-        lateness, sent, scheduled, clock_sent = [], 0, 0, 0
+            _sleep_until(time.monotonic_ns() + round(delay * 1e9), stop)
+        lateness = array.array('q')
+        sent = clock_sent = passes = per_pass = count = 0
         publish = [publisher.publish for publisher in publishers]
         now = time.monotonic_ns
         if on_start is not None:
             on_start()
         base = now()
         interrupted = False
+        gaps = array.array('q')
         try:
             while not stop.is_set():
-                scheduled += sum(1 for item in schedule if item[1] is not None)
-                for log_time, target, data in schedule:
+                if passes:
+                    messages = _kept(reader.messages(chosen), index, first)
+                else:
+                    messages = _kept(messages, index, first)
+                items = _with_ticks(messages, first) if clock else messages
+                passes += 1
+                count, last, previous = 0, first, None
+                for log_time, target, data in items:
                     due = base + round((log_time - first) / rate)
-                    _sleep_until(due)
+                    if not _sleep_until(due, stop):
+                        break
                     if target is None:
                         tick = clock_class()
-                        tick.clock.sec, tick.clock.nanosec = divmod(log_time, 10 ** 9)
+                        _clock_stamp(tick.clock, log_time)
                         clock_publisher.publish(tick)
                         clock_sent += 1
                         continue
                     publish[target](data)
                     lateness.append(now() - due)
                     sent += 1
-                    if stop.is_set():
-                        break
-                if not loop:
-                    break
-                base += round((span + period) / rate)
+                    count += 1
+                    if passes == 1 and previous is not None and log_time > previous \
+                            and len(gaps) < PERIOD_SAMPLES:
+                        gaps.append(log_time - previous)
+                    previous, last = log_time, max(last, log_time)
+                else:
+                    if passes == 1:
+                        per_pass = count
+                    if loop and count:
+                        # A loop starts again one typical message period after the last.
+                        period = int(np.median(gaps)) if len(gaps) else 0
+                        base += round((last - first + period) / rate)
+                        continue
+                break
         except KeyboardInterrupt:
             interrupted = True
+        # An unfinished first pass counts what the bag's index announces.
+        scheduled = per_pass * passes if per_pass else max(count, expected) if passes else 0
         acknowledged = True
         ack_deadline = time.monotonic() + ACK_TIMEOUT
         for publisher in publishers:
             remaining = max(0.0, ack_deadline - time.monotonic())
             if not publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
                 acknowledged = False
-        return ReplayResult(sent, scheduled, np.asarray(lateness, dtype=np.int64),
+        return ReplayResult(sent, scheduled, np.frombuffer(lateness, dtype=np.int64),
                             {name: remap.get(name, name) for name in chosen}, acknowledged,
                             clock_sent, interrupted)
     finally:

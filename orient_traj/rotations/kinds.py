@@ -1,10 +1,11 @@
-"""The representation kinds of INTERFACE §1: names, value counts and conversions."""
+"""The representation kinds (README, Orientation text): names, value counts and conversions."""
 import re
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
-from orient_traj.errors import fail, limit_text
+from orient_traj.errors import fail, limit_text, shown
 from orient_traj.rotations.axis_angle import (
     axis_angle_from_quaternion, quaternion_from_axis_angle, quaternion_from_rotation_vector,
     rotation_vector_from_quaternion)
@@ -48,13 +49,13 @@ def parse_kind(text, name='kind'):
     Kind names are case-insensitive, Euler sequence letters are not.
     """
     if not isinstance(text, str):
-        fail(name, 'kind must be a string', repr(text))
+        fail(name, 'kind must be a string', shown(text))
     euler = _EULER.match(text)
     if euler:
         seq = ALIASES.get(euler.group(1), euler.group(1))
         if seq not in SEQUENCES:
             fail(name, 'unknown Euler sequence (3 of xyz extrinsic or XYZ intrinsic, no two '
-                 'adjacent alike, or WUW/WVW)', repr(euler.group(1)))
+                 'adjacent alike, or WUW/WVW)', shown(euler.group(1)))
         degrees = bool(euler.group(2))
         return Kind('euler', seq, degrees, f'euler_{seq}' + ('_deg' if degrees else ''))
     low = text.lower()
@@ -62,16 +63,16 @@ def parse_kind(text, name='kind'):
     base = low[:-4] if degrees else low
     if base not in _COUNTS or base == 'euler':
         fail(name, 'unknown kind (one of ' + ', '.join(BASE_KINDS) + ', with _deg for angles)',
-             repr(text))
+             shown(text))
     if degrees and base in ('quaternion', 'quaternion_wxyz', 'matrix'):
-        fail(name, f'{base} has no angles, so no _deg form', repr(text))
+        fail(name, f'{base} has no angles, so no _deg form', shown(text))
     return Kind(base, 'xyz' if base == 'rpy' else '', degrees, low)
 
 
-def _rows(values, kind, name):
-    values = np.asarray(values, dtype=float)
-    single = values.ndim == 1
-    values = np.atleast_2d(values)
+def _rows(values: npt.ArrayLike, kind: Kind, name: str) -> 'tuple[np.ndarray, bool]':
+    array = np.asarray(values, dtype=float)
+    single = array.ndim == 1
+    values = np.atleast_2d(array)
     if values.ndim != 2 or values.shape[-1] not in kind.counts:
         want = ' or '.join(str(c) for c in kind.counts)
         fail(name, f'{kind.name} takes {want} values', f'got shape {np.shape(values)}')
@@ -119,9 +120,10 @@ def _check_quaternions(q, name, single):
     return q / norm[:, None]
 
 
-def to_quaternion(kind, values, *, name='values', orthonormalize=False):
+def to_quaternion(kind: 'str | Kind', values: npt.ArrayLike, *, name: str = 'values',
+                  orthonormalize: bool = False) -> np.ndarray:
     """
-    Convert values of any kind to unit quaternions (x, y, z, w); any kind of INTERFACE §1.
+    Convert values of any kind to unit quaternions (x, y, z, w).
 
     Parameters
     ----------
@@ -151,32 +153,32 @@ def to_quaternion(kind, values, *, name='values', orthonormalize=False):
     array([0.      , 0.      , 0.707107, 0.707107])
 
     """
-    kind = parse_kind(kind, name=name) if isinstance(kind, str) else kind
-    values, single = _rows(values, kind, name)
-    scale = np.pi / 180 if kind.degrees else 1.0
-    if kind.base == 'quaternion':
-        q = _check_quaternions(values, name, single)
-    elif kind.base == 'quaternion_wxyz':
-        q = _check_quaternions(values[:, [1, 2, 3, 0]], name, single)
-    elif kind.base == 'matrix':
-        q = _matrices_to_quaternion(values, name, single, orthonormalize)[0]
-    elif kind.base in ('euler', 'rpy'):
-        _check_angles(values * scale, name, single)
-        q = quaternion_from_euler(kind.seq, values * scale)
-    elif kind.base == 'axis_angle':
-        axis_norm = safe_norm(values[:, :3])
-        bad = (axis_norm == 0) & (values[:, 3] != 0)
+    spec = parse_kind(kind, name=name) if isinstance(kind, str) else kind
+    rows, single = _rows(values, spec, name)
+    scale = np.pi / 180 if spec.degrees else 1.0
+    if spec.base == 'quaternion':
+        q = _check_quaternions(rows, name, single)
+    elif spec.base == 'quaternion_wxyz':
+        q = _check_quaternions(rows[:, [1, 2, 3, 0]], name, single)
+    elif spec.base == 'matrix':
+        q = _matrices_to_quaternion(rows, name, single, orthonormalize)[0]
+    elif spec.base in ('euler', 'rpy'):
+        _check_angles(rows * scale, name, single)
+        q = quaternion_from_euler(spec.seq, rows * scale)
+    elif spec.base == 'axis_angle':
+        axis_norm = safe_norm(rows[:, :3])
+        bad = (axis_norm == 0) & (rows[:, 3] != 0)
         if np.any(bad):
             i = int(np.argmax(bad))
             fail(_row_name(name, i, single), 'axis_angle axis must be non-zero when the '
-                 'angle is non-zero', f'axis (0, 0, 0), angle {values[i, 3]:g}')
-        _check_angles(values[:, 3] * scale, name, single)
+                 'angle is non-zero', f'axis (0, 0, 0), angle {rows[i, 3]:g}')
+        _check_angles(rows[:, 3] * scale, name, single)
         # A unit axis first, so that huge finite axes do not overflow.
-        unit = values[:, :3] / np.where(axis_norm > 0, axis_norm, 1.0)[:, None]
-        q = quaternion_from_axis_angle(np.column_stack([unit, values[:, 3] * scale]))
+        unit = rows[:, :3] / np.where(axis_norm > 0, axis_norm, 1.0)[:, None]
+        q = quaternion_from_axis_angle(np.column_stack([unit, rows[:, 3] * scale]))
     else:
-        _check_angles(safe_norm(values) * scale, name, single)
-        q = quaternion_from_rotation_vector(values * scale)
+        _check_angles(safe_norm(rows) * scale, name, single)
+        q = quaternion_from_rotation_vector(rows * scale)
     return q[0] if single else q
 
 
@@ -206,9 +208,9 @@ def _matrices_to_quaternion(values, name, single, orthonormalize):
     return quaternion_from_matrix(rotations), trans, moved
 
 
-def from_quaternion(quats, kind):
+def from_quaternion(quats: npt.ArrayLike, kind: 'str | Kind') -> np.ndarray:
     """
-    Values of any kind of INTERFACE §1 from unit quaternions (x, y, z, w).
+    Values of any kind (README, Orientation text) from unit quaternions (x, y, z, w).
 
     Parameters
     ----------
@@ -220,7 +222,7 @@ def from_quaternion(quats, kind):
     Returns
     -------
     ndarray, shape (k,) or (N, k)
-        In scipy's output ranges (see INTERFACE §1).
+        In scipy's output ranges (README, Orientation text).
 
     Examples
     --------
@@ -228,19 +230,19 @@ def from_quaternion(quats, kind):
     array([ 0.,  0., 90.])
 
     """
-    kind = parse_kind(kind) if isinstance(kind, str) else kind
+    spec = parse_kind(kind) if isinstance(kind, str) else kind
     q, single = _rows(quats, parse_kind('quaternion'), 'quaternion')
     q = _check_quaternions(q, 'quaternion', single)
-    scale = 180 / np.pi if kind.degrees else 1.0
-    if kind.base == 'quaternion':
+    scale = 180 / np.pi if spec.degrees else 1.0
+    if spec.base == 'quaternion':
         out = q
-    elif kind.base == 'quaternion_wxyz':
+    elif spec.base == 'quaternion_wxyz':
         out = q[:, [3, 0, 1, 2]]
-    elif kind.base == 'matrix':
+    elif spec.base == 'matrix':
         out = matrix_from_quaternion(q).reshape(-1, 9)
-    elif kind.base in ('euler', 'rpy'):
-        out = euler_from_quaternion(kind.seq, q) * scale
-    elif kind.base == 'axis_angle':
+    elif spec.base in ('euler', 'rpy'):
+        out = euler_from_quaternion(spec.seq, q) * scale
+    elif spec.base == 'axis_angle':
         out = axis_angle_from_quaternion(q) * np.array([1, 1, 1, scale])
     else:
         out = rotation_vector_from_quaternion(q) * scale

@@ -19,8 +19,9 @@ import numpy as np
 from orient_traj.bag import naming, schema
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.info import reindex
+from orient_traj.bag.qos import qos_to_dict
 from orient_traj.bag.reader import BagReader
-from orient_traj.bag.writer import BagWriter, dump_yaml, qos_to_dict, Recorder
+from orient_traj.bag.writer import BagWriter, dump_yaml, Recorder
 import pytest
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile

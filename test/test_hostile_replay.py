@@ -9,7 +9,8 @@ import time
 
 from mcap.writer import CompressionType, Writer
 from orient_traj.bag.errors import BagError
-from orient_traj.ros.replay import message_class, qos_from_dict
+from orient_traj.bag.qos import qos_from_dict
+from orient_traj.ros.replay import message_class
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor

@@ -8,9 +8,10 @@ import time
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 from orient_traj.bag.commands import replay_main
+from orient_traj.bag.qos import qos_from_dict
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import Recorder
-from orient_traj.ros.replay import CLOCK_RATE, qos_from_dict, replay
+from orient_traj.ros.replay import CLOCK_RATE, replay
 from orient_traj.ros.spinning import Spinner
 import pytest
 import rclpy

@@ -57,6 +57,7 @@ from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 from orient_traj.bag import schema
 from orient_traj.bag.errors import BagError
+from orient_traj.bag.qos import qos_to_dict
 
 #: The rosbag2 metadata version written (rosbag2_storage/bag_metadata.hpp, Jazzy).
 METADATA_VERSION = 9
@@ -74,41 +75,6 @@ _CHUNK_OPCODE = bytes([Opcode.CHUNK])
 
 _LOG = logging.getLogger('orient_traj.bag')
 _OPEN_WRITERS = weakref.WeakSet()
-
-
-def _duration_dict(duration):
-    nanoseconds = duration.nanoseconds
-    return {'sec': nanoseconds // 10 ** 9, 'nsec': nanoseconds % 10 ** 9}
-
-
-def qos_to_dict(qos):
-    """
-    Return a QoS profile as rosbag2 writes it in version 9 metadata.
-
-    Parameters
-    ----------
-    qos : rclpy.qos.QoSProfile
-        The offered profile.
-
-    Returns
-    -------
-    dict
-        ``history``, ``depth``, ``reliability``, ``durability``, ``deadline``,
-        ``lifespan``, ``liveliness``, ``liveliness_lease_duration`` (``{sec, nsec}``)
-        and ``avoid_ros_namespace_conventions``, in rosbag2's order.
-
-    """
-    return {
-        'history': qos.history.name.lower(),
-        'depth': int(qos.depth),
-        'reliability': qos.reliability.name.lower(),
-        'durability': qos.durability.name.lower(),
-        'deadline': _duration_dict(qos.deadline),
-        'lifespan': _duration_dict(qos.lifespan),
-        'liveliness': qos.liveliness.name.lower(),
-        'liveliness_lease_duration': _duration_dict(qos.liveliness_lease_duration),
-        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
-    }
 
 
 # Strings that YAML would read back as something else (numbers, booleans, null) or that

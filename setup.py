@@ -46,7 +46,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'bench']),
-    package_data={PACKAGE + '.ros': ['fastdds.xml']},
+    # py.typed: the public API is typed (PEP 561); fastdds.xml: the node's middleware profile.
+    package_data={PACKAGE: ['py.typed'], PACKAGE + '.ros': ['fastdds.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
@@ -64,7 +65,7 @@ setup(
     entry_points={
         'console_scripts': [
             'orient-traj = orient_traj.cli:main',
-            'orient_traj_node = orient_traj.ros.node:main',
+            'orient_traj_node = orient_traj.ros.main:main',
         ],
     },
 )

@@ -23,7 +23,7 @@ from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
 from orient_traj.bag.reader import BagReader
-from orient_traj.bag.writer import Recorder
+from orient_traj.bag.recorder import Recorder
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
@@ -125,7 +125,7 @@ def main(argv=None):
                                 stdout=subprocess.PIPE, text=True)
     listener.stdout.readline()
     replay = subprocess.run(
-        [sys.executable, '-c', 'import sys; from orient_traj.bag.commands import replay_main; '
+        [sys.executable, '-c', 'import sys; from orient_traj.cli.bag import replay_main; '
          'sys.exit(replay_main(sys.argv[1:]))', recorder.path, '--report',
          '--topics', *(name for name, _, _ in TOPICS[:3])],
         capture_output=True, text=True)

@@ -182,8 +182,8 @@ def node_side_plan(samples, repeats):
     from nav_msgs.srv import GetPlan
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from orient_traj.ros import params, plan_server
-    values = {name: params.default(name).value for name in params.NAMES}
+    from orient_traj.ros import parameters, plan_server
+    values = {name: parameters.default(name).value for name in parameters.NAMES}
     values.update(rate=1000.0, duration=(samples - 1) / 1000.0)
     logger = rclpy.logging.get_logger('bench')
     ask = GetPlan.Request()

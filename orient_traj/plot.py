@@ -1,9 +1,15 @@
-"""The paper's figures as PNG files, drawn headless from plain arrays (matplotlib on use)."""
+"""
+The paper's figures as PNG files, drawn headless from plain arrays (matplotlib on use).
+
+Without matplotlib, drawing raises :class:`MatplotlibMissing`, whose one line says what to
+install; :func:`require_matplotlib` says so before any work.
+"""
+import importlib.util
 import os
 
 import numpy as np
 
-from orient_traj.errors import fail
+from orient_traj.errors import fail, OrientationError
 from orient_traj.rotations.kinds import from_quaternion
 
 AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')
@@ -18,11 +24,42 @@ V_LABEL = 'V (chord between unit quaternions)'
 DPI = 100
 # A title longer than this is cut (laying out a long one takes minutes).
 MAX_TITLE = 1000
+#: What ``plot_series`` writes, in this order.
+PLOT_FILES = ('sphere.png', 'speed.png', 'rates.png', 'frames.png')
+MATPLOTLIB_MISSING = ('matplotlib is not installed: pip install matplotlib (or apt install '
+                      'python3-matplotlib)')
+
+
+class MatplotlibMissing(OrientationError):
+    """matplotlib cannot be imported, so no figure can be drawn; the message says the fix."""
+
+
+def require_matplotlib():
+    """
+    Refuse to go on without matplotlib, before any work that would end in a figure.
+
+    matplotlib is looked up, not imported (importing it is left to the first figure).
+
+    Raises
+    ------
+    MatplotlibMissing
+        matplotlib is not installed (or its import is refused).
+
+    """
+    try:
+        found = importlib.util.find_spec('matplotlib') is not None
+    except ImportError:
+        found = False
+    if not found:
+        raise MatplotlibMissing(MATPLOTLIB_MISSING)
 
 
 def _figure(width, height):
     """Return a matplotlib Figure bound to no GUI and no pyplot state (headless)."""
-    from matplotlib.figure import Figure
+    try:
+        from matplotlib.figure import Figure
+    except ImportError as err:
+        raise MatplotlibMissing(MATPLOTLIB_MISSING) from err
     return Figure(figsize=(width, height), dpi=DPI, layout='constrained')
 
 
@@ -420,3 +457,42 @@ def compare_rates(names, times, angular_velocities, path, *, angular_acceleratio
     axes[-1].set_xlabel('t (s)')
     _title(fig, _wrap(title, 9))
     return _save(fig, path)
+
+
+def plot_series(series, output_dir):
+    """
+    Write the figures of one trajectory into ``output_dir``.
+
+    Parameters
+    ----------
+    series : orient_traj.series.Series
+        What to draw (see :func:`orient_traj.series.load_series`).
+    output_dir : str
+        Created if needed.
+
+    Returns
+    -------
+    list of str
+        The PNG paths: sphere trace, speed V, ω and α, moving frame.
+
+    Raises
+    ------
+    OrientationError
+        An array that cannot be drawn, or :class:`MatplotlibMissing` (both before the first
+        figure is written).
+
+    """
+    # Every array checked before the first figure: a bad one leaves no figures behind.
+    check_arrays(series.t, series.quaternions, series.angular_velocity,
+                 series.angular_acceleration, series.speed)
+    require_matplotlib()
+    os.makedirs(output_dir, exist_ok=True)
+    paths = [os.path.join(output_dir, name) for name in PLOT_FILES]
+    label = series.label
+    sphere_trace(series.quaternions, paths[0], title=f'Unit-sphere trace: {label}')
+    speed_profile(series.speed, paths[1], title=f'Speed V per sample: {label}')
+    angular_rates(series.t, series.angular_velocity, series.angular_acceleration, paths[2],
+                  title=f'Angular velocity and acceleration: {label}',
+                  alpha_note=series.alpha_note)
+    moving_frame(series.t, series.quaternions, paths[3], title=f'Moving frame: {label}')
+    return paths

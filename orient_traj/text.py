@@ -5,6 +5,7 @@ from typing import NamedTuple
 import warnings
 
 import numpy as np
+import numpy.typing as npt
 
 from orient_traj.errors import fail, OrientationError
 from orient_traj.rotations.kinds import (
@@ -127,7 +128,7 @@ def parse_spec(text, *, name='orientation', orthonormalize=False):
     Parameters
     ----------
     text : str
-        ``kind(v1, ...)`` as INTERFACE §1, or the quoted ``kind: [v1, ...]`` form.
+        ``kind(v1, ...)`` (README, Orientation text), or the quoted ``kind: [v1, ...]`` form.
     name : str, keyword-only
         The input's name for error messages (``start``, ``goal``, ``waypoints[1]``).
     orthonormalize : bool, keyword-only
@@ -179,7 +180,8 @@ def _degree_scale(kind):
     return scale
 
 
-def parse_orientation(text, *, name='orientation', orthonormalize=False):
+def parse_orientation(text: str, *, name: str = 'orientation',
+                      orthonormalize: bool = False) -> np.ndarray:
     """
     Parse orientation text into a unit quaternion (x, y, z, w).
 
@@ -205,7 +207,8 @@ def parse_orientation(text, *, name='orientation', orthonormalize=False):
     return parse_spec(text, name=name, orthonormalize=orthonormalize).quaternion
 
 
-def parse_pose(text, *, name='orientation', orthonormalize=False):
+def parse_pose(text: str, *, name: str = 'orientation',
+               orthonormalize: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """
     Parse orientation text into (position (3,), quaternion (4,)).
 
@@ -215,7 +218,8 @@ def parse_pose(text, *, name='orientation', orthonormalize=False):
     return spec.position, spec.quaternion
 
 
-def format_orientation(q, kind='quaternion', *, precision=None):
+def format_orientation(q: npt.ArrayLike, kind: str = 'quaternion', *,
+                       precision: int | None = None) -> str:
     """
     Format a unit quaternion (x, y, z, w) as orientation text of any kind.
 
@@ -224,7 +228,8 @@ def format_orientation(q, kind='quaternion', *, precision=None):
     q : array_like, shape (4,)
         A unit quaternion x, y, z, w.
     kind : str
-        Any kind of INTERFACE §1 (``euler_ZXZ``, ``rpy_deg``, ``axis_angle``, ...).
+        Any kind of the README's Orientation text (``euler_ZXZ``, ``rpy_deg``, ``axis_angle``,
+        ...).
     precision : int, optional, keyword-only
         Digits after the point; by default full precision, so the text parses back to
         the same rotation.

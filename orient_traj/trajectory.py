@@ -2,9 +2,10 @@
 from dataclasses import dataclass, field
 import io
 import json
-from typing import Optional
+from typing import Any, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from orient_traj import interpolate
 from orient_traj.errors import fail, limit_text, shown
@@ -69,28 +70,28 @@ class Trajectory:
     method: str
     profile: str
     duration: float
-    rate: Optional[float] = None
-    euler_seq: Optional[str] = None
-    matrix_defect: Optional[np.ndarray] = None
-    matrix_det: Optional[np.ndarray] = None
-    metrics: dict = field(default_factory=dict)
+    rate: float | None = None
+    euler_seq: str | None = None
+    matrix_defect: np.ndarray | None = None
+    matrix_det: np.ndarray | None = None
+    metrics: dict[str, float] = field(default_factory=dict)
 
-    def __len__(self):
+    def __len__(self) -> int:
         """Count the samples."""
         return len(self.t)
 
-    def to_array(self):
+    def to_array(self) -> np.ndarray:
         """Return the csv columns ``t,qx,qy,qz,qw,wx,wy,wz,speed`` as an (N, 9) array."""
         return np.column_stack([self.t, self.quaternions, self.angular_velocity, self.speed])
 
-    def to_csv(self):
-        """Format the trajectory as csv text with the columns of INTERFACE §3."""
+    def to_csv(self) -> str:
+        """Format the trajectory as csv text, columns ``t,qx,qy,qz,qw,wx,wy,wz,speed``."""
         buf = io.StringIO()
         np.savetxt(buf, self.to_array(), fmt='%.17g', delimiter=',',
                    header=','.join(CSV_COLUMNS), comments='')
         return buf.getvalue()
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         """
         Return the trajectory as plain lists and numbers (for JSON).
 
@@ -108,7 +109,7 @@ class Trajectory:
             'speed': _list(self.speed), 'positions': _list(self.positions),
         }
 
-    def to_json(self):
+    def to_json(self) -> str:
         """Format the trajectory as strict JSON text (:meth:`to_dict`: null, never NaN)."""
         return json.dumps(self.to_dict(), allow_nan=False)
 
@@ -155,7 +156,7 @@ def _duration(value):
 
 def sample_times(samples=None, duration=None, rate=None):
     """
-    Resolve INTERFACE §5's samples/duration/rate rules into sample times.
+    Resolve the samples/duration/rate rules (README, Python API) into sample times.
 
     Returns
     -------
@@ -262,16 +263,19 @@ def _spread(speed):
     return top / bottom if bottom > 0 else float('inf')
 
 
-def plan(start, goal, *, waypoints=(), method='slerp', profile='linear', samples=None,
-         duration=None, rate=None, euler_seq=None, orthonormalize=False, max_velocity=None,
-         max_acceleration=None):
+def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
+         waypoints: Sequence[str | npt.ArrayLike] = (), method: str = 'slerp',
+         profile: str = 'linear', samples: int | None = None, duration: float | None = None,
+         rate: float | None = None, euler_seq: str | None = None, orthonormalize: bool = False,
+         max_velocity: float | None = None,
+         max_acceleration: float | None = None) -> Trajectory:
     """
     Plan an orientation trajectory from ``start`` through ``waypoints`` to ``goal``.
 
     Parameters
     ----------
     start, goal : str or array_like, shape (4,)
-        Orientation text (INTERFACE §1) or a unit quaternion x, y, z, w.
+        Orientation text (README, Orientation text) or a unit quaternion x, y, z, w.
     waypoints : sequence of str or array_like, keyword-only
         Orientations in between; every segment gets the same share of the path.
     method : str, keyword-only

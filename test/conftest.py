@@ -1,5 +1,6 @@
-"""Test set-up shared by every test: an isolated ROS graph per run."""
+"""Test set-up shared by every test: an isolated ROS graph per run, a marker per folder."""
 import os
+import pathlib
 import random
 
 from orient_traj.ros import middleware
@@ -11,3 +12,14 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # robot: a participant that joins then costs the others' sends at most a few tens of ms.
 os.environ.setdefault(middleware.VARIABLES[0], middleware.PROFILE)
 os.environ.setdefault('MPLBACKEND', 'Agg')
+
+# Each folder of tests is a marker of that name (setup.cfg): `./run test -m core`.
+FOLDERS = ('core', 'bag', 'ros', 'cli', 'system')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test with the folder it lives in."""
+    for item in items:
+        folder = pathlib.Path(str(item.fspath)).parent.name
+        if folder in FOLDERS:
+            item.add_marker(folder)

@@ -126,3 +126,12 @@ def spun_client(name):
         spinner.stop()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def parameter_request():
+    """Return a GetPlan request whose all-zero start and goal stand for the parameters."""
+    from nav_msgs.srv import GetPlan
+
+    request = GetPlan.Request()
+    request.start.pose.orientation.w = request.goal.pose.orientation.w = 0.0
+    return request

@@ -20,8 +20,9 @@ from mcap.writer import CompressionType, Writer
 
 from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
+from orient_traj.bag.metadata import bag_metadata, dump_yaml, METADATA_FILE, write_metadata_yaml
 from orient_traj.bag.reader import BagReader, resolve_bag
-from orient_traj.bag.writer import bag_metadata, CHUNK_SIZE, dump_yaml, write_metadata_yaml
+from orient_traj.bag.writer import CHUNK_SIZE
 from orient_traj.errors import printable as _shown
 import yaml
 
@@ -93,7 +94,7 @@ def _recorded_distro(reader):
     return distro if isinstance(distro, str) else ''
 
 
-def info(path):
+def info(path: str | os.PathLike[str]) -> str:
     """
     Return the ``ros2 bag info``-like summary of a bag.
 
@@ -126,7 +127,7 @@ def info(path):
         'Storage id:        mcap',
         f'ROS Distro:        {_shown(distro or "unknown")}',
     ]
-    if start is None:
+    if start is None or end is None:
         lines += ['Duration:          0.000000000s', 'Start:             (no messages)',
                   'End:               (no messages)']
     else:
@@ -208,7 +209,7 @@ def _repair(reader, index, path, serialized_metadata):
 
 def _check_alone(path, bag_dir):
     """Refuse to make a bag of one file whose directory's metadata.yaml names other files."""
-    if not os.path.lexists(os.path.join(bag_dir, 'metadata.yaml')):
+    if not os.path.lexists(os.path.join(bag_dir, METADATA_FILE)):
         return
     files, info = resolve_bag(bag_dir)
     if info is None:
@@ -220,7 +221,7 @@ def _check_alone(path, bag_dir):
                        f'directory {bag_dir}')
 
 
-def reindex(path):
+def reindex(path: str | os.PathLike[str]) -> list[str]:
     """
     Repair a bag directory's files if cut short and rewrite its ``metadata.yaml``.
 
@@ -262,6 +263,6 @@ def reindex(path):
                 f'{os.path.basename(item["path"])} (its first {item["readable_bytes"]} of '
                 f'{item["size"]} bytes); the cut file is kept as {os.path.basename(kept)}')
     write_metadata_yaml(bag_dir, metadata)
-    done.append(f'wrote {os.path.join(bag_dir, "metadata.yaml")}: {len(topics)} topics, '
+    done.append(f'wrote {os.path.join(bag_dir, METADATA_FILE)}: {len(topics)} topics, '
                 f'{metadata["message_count"]} messages')
     return done

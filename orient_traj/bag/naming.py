@@ -5,17 +5,17 @@ import threading
 PREFIX = 'orient_traj_'
 
 _lock = threading.Lock()
-_last = [None]
+_last: list[datetime.datetime | None] = [None]
 
 
-def run_name(now=None):
+def run_name(now: datetime.datetime | None = None) -> str:
     """
     Return a new run name such as ``orient_traj_2026_12_12-10_15_03_123456``.
 
     The timestamp is UTC to the microsecond (rosbag2's ``YYYY_MM_DD-HH_MM_SS`` followed by
     the microseconds), so two runs in the same second differ; two calls in the same
     microsecond, or with the clock stepped back, get the last name plus one microsecond.
-    Across processes, :class:`orient_traj.bag.writer.Recorder` adds a suffix if the
+    Across processes, :class:`orient_traj.bag.recorder.Recorder` adds a suffix if the
     directory exists already.
 
     Parameters

@@ -7,6 +7,8 @@ profile from such an entry, of any metadata version, refusing a value that rosba
 have written: the entry comes from a file.
 
 """
+from typing import Any, NoReturn
+
 from orient_traj.bag.errors import BagError
 from orient_traj.errors import shown
 from rclpy.duration import Duration, Infinite
@@ -27,7 +29,7 @@ def _duration_dict(duration):
     return {'sec': nanoseconds // 10 ** 9, 'nsec': nanoseconds % 10 ** 9}
 
 
-def qos_to_dict(qos):
+def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
     """
     Return a QoS profile as rosbag2 writes it in version 9 metadata.
 
@@ -57,7 +59,7 @@ def qos_to_dict(qos):
     }
 
 
-def _refuse(key, rule, value):
+def _refuse(key: str, rule: str, value: object) -> NoReturn:
     raise BagError(f'offered_qos_profiles: {key}: {rule}, got {shown(value)}')
 
 
@@ -95,7 +97,7 @@ def _duration(key, entry):
     return Duration(nanoseconds=total)
 
 
-def qos_from_dict(profile):
+def qos_from_dict(profile: object) -> QoSProfile:
     """
     Rebuild an rclpy QoS profile from a rosbag2 metadata entry.
 

@@ -20,6 +20,7 @@ once.
 
 """
 import collections
+from collections.abc import Iterable, Iterator, Mapping
 import errno
 import glob
 import heapq
@@ -27,6 +28,7 @@ import io
 import os
 import stat
 import struct
+from typing import Any, NamedTuple
 import zlib
 
 import lz4.frame
@@ -37,6 +39,8 @@ from mcap.records import (Channel, ChunkIndex, Footer, Header, Message, Metadata
                           MetadataIndex, Schema, Statistics)
 from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
+from orient_traj.bag.metadata import (MAX_METADATA_YAML_BYTES, METADATA_FILE,
+                                      parse_metadata_yaml)
 from orient_traj.errors import printable
 import yaml
 import zstandard
@@ -50,8 +54,6 @@ MAX_CHUNK_RATIO = 1000
 MIN_CHUNK_LIMIT = 2 ** 20
 #: The most message bytes held at once: chunks that overlap in time are read together.
 MAX_LOADED_BYTES = 2 ** 30
-#: The longest ``metadata.yaml`` read, in bytes.
-MAX_METADATA_YAML_BYTES = safe_yaml.MAX_YAML_CHARS
 #: The longest ``offered_qos_profiles`` YAML of a channel, in characters.
 MAX_QOS_CHARS = 2 ** 20
 
@@ -70,10 +72,17 @@ _KINDS = ((stat.S_ISDIR, 'a directory'), (stat.S_ISFIFO, 'a FIFO'),
           (stat.S_ISSOCK, 'a socket'))
 
 #: One recorded message: topic name, type name, serialized bytes, log time in ns.
-RecordedMessage = collections.namedtuple('RecordedMessage', 'topic type data log_time')
+RecordedMessage = NamedTuple('RecordedMessage', [('topic', str), ('type', str), ('data', bytes),
+                                                 ('log_time', int)])
 
-# Where messages are: a chunk or a message outside any chunk (``loose``), with its time range.
-_Block = collections.namedtuple('_Block', 'offset start end loose')
+
+class _Block(NamedTuple):
+    """Where messages are: a chunk or a message outside any chunk (loose); its time range."""
+
+    offset: int
+    start: int
+    end: int
+    loose: bool
 
 
 class _Cut(Exception):
@@ -107,8 +116,9 @@ class TopicInfo:
 
     """
 
-    def __init__(self, name, type_name, serialization_format, qos, type_hash,
-                 schema_encoding, schema_text, channel_metadata):
+    def __init__(self, name: str, type_name: str, serialization_format: str,
+                 qos: list[dict[str, Any]], type_hash: str, schema_encoding: str,
+                 schema_text: str, channel_metadata: Mapping[str, str]):
         self.name = name
         self.channel_metadata = dict(channel_metadata)
         self.type = type_name
@@ -119,7 +129,7 @@ class TopicInfo:
         self.schema_text = schema_text
         self.message_count = 0
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f'TopicInfo({self.name!r}, {self.type!r}, count={self.message_count})'
 
 
@@ -141,7 +151,7 @@ def _kind(mode):
     return next((what for test, what in _KINDS if test(mode)), 'not a regular file')
 
 
-def open_regular(path, shown=None):
+def open_regular(path: str, shown: str | None = None) -> io.BufferedReader:
     """
     Open `path` for reading in binary if it is a regular file; never block on a FIFO.
 
@@ -201,51 +211,19 @@ def _inside(root, name, where):
     return real
 
 
-def _check_metadata_yaml(info, yaml_path):
-    """Refuse the values of ``metadata.yaml`` that the reader and ``--reindex`` use."""
-    names = info['relative_file_paths']
-    if not isinstance(names, list):
-        raise BagError(f'{yaml_path}: relative_file_paths must be a list of file names, got '
-                       f'{str(names)[:60]!r}')
-    distro = info.get('ros_distro')
-    if distro is not None and not isinstance(distro, str):
-        raise BagError(f'{yaml_path}: ros_distro must be a name, got {str(distro)[:60]!r}')
-    custom = info.get('custom_data')
-    scalar = (str, int, float, bool)
-    if custom is not None and not (isinstance(custom, dict) and all(
-            isinstance(key, scalar) and (value is None or isinstance(value, scalar))
-            for key, value in custom.items())):
-        raise BagError(f'{yaml_path}: custom_data must map names to strings, got '
-                       f'{str(custom)[:60]!r}')
-
-
 def _read_metadata_yaml(path, root):
     """Return ``rosbag2_bagfile_information`` of bag `path`, or None if absent or unreadable."""
-    yaml_path = os.path.join(path, 'metadata.yaml')
+    yaml_path = os.path.join(path, METADATA_FILE)
     if not os.path.lexists(yaml_path):
         return None
-    real = _inside(root, 'metadata.yaml', yaml_path)
+    real = _inside(root, METADATA_FILE, yaml_path)
     _check_file(yaml_path, yaml_path)
     with open_regular(real, yaml_path) as stream:
         raw = stream.read(MAX_METADATA_YAML_BYTES + 1)
-    if len(raw) > MAX_METADATA_YAML_BYTES:
-        raise BagError(f'{yaml_path}: must be at most {MAX_METADATA_YAML_BYTES} bytes, got '
-                       f'more')
-    try:
-        document = safe_yaml.load(raw.decode('utf-8'), yaml_path)
-    except (yaml.YAMLError, UnicodeDecodeError):
-        return None  # a half-written file: the glob below finds the files
-    info = document.get('rosbag2_bagfile_information') if isinstance(document, dict) else None
-    if not isinstance(info, dict) or 'relative_file_paths' not in info:
-        return None
-    storage = info.get('storage_identifier', '')
-    if storage != 'mcap':
-        raise BagError(f'{path}: storage {storage!r} is not supported: only mcap bags')
-    _check_metadata_yaml(info, yaml_path)
-    return info
+    return parse_metadata_yaml(raw, yaml_path, path)
 
 
-def resolve_bag(path):
+def resolve_bag(path: str) -> tuple[list[tuple[str, str]], dict[str, Any] | None]:
     """
     Return the files of a bag and its ``metadata.yaml``, checking each file but opening none.
 
@@ -273,10 +251,11 @@ def resolve_bag(path):
     if not os.path.isdir(path):
         raise BagError(f'{path}: no such bag: not a directory or an .mcap file')
     root = os.path.realpath(path)
-    yaml_path = os.path.join(path, 'metadata.yaml')
+    yaml_path = os.path.join(path, METADATA_FILE)
     info = _read_metadata_yaml(path, root)
     if info is not None:
-        files, seen = [], {}
+        files: list[tuple[str, str, str]] = []
+        seen: dict[str, int] = {}
         for index, name in enumerate(info['relative_file_paths']):
             where = f'{yaml_path}: relative_file_paths[{index}]'
             real = _inside(root, name, where)
@@ -380,7 +359,7 @@ class _File:
         self.schemas = {}
         self.channels = {}
         self.metadata = {}
-        self.counts = collections.Counter()
+        self.counts: collections.Counter[int] = collections.Counter()
         self.start = None
         self.end = None
         self.blocks = []
@@ -611,7 +590,8 @@ class _File:
             return
         with open_regular(self._real, self._label) as stream:
             # A chunk is read when the time reaches its start; its messages wait in the queue.
-            queue = [(block.start, 0, (order,), block) for order, block in enumerate(self.blocks)]
+            queue: list[tuple[int, int, tuple[int, ...], Any]] = [
+                (block.start, 0, (order,), block) for order, block in enumerate(self.blocks)]
             heapq.heapify(queue)
             loaded = 0
             while queue:
@@ -653,14 +633,14 @@ class BagReader:
 
     """
 
-    def __init__(self, path):
+    def __init__(self, path: str | os.PathLike[str]):
         self.path = os.path.abspath(os.fspath(path))
         resolved, self.metadata_yaml = resolve_bag(self.path)
         self.files = [shown for shown, _ in resolved]
         self._files = [_File(shown, real) for shown, real in resolved]
         self.truncated = any(item.truncated for item in self._files)
-        self.topics = {}
-        self.metadata = {}
+        self.topics: dict[str, TopicInfo] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
         for item in self._files:
             for channel_id, channel in sorted(item.channels.items()):
                 topic = self.topics.get(channel.topic)
@@ -679,24 +659,24 @@ class BagReader:
                 self.metadata.setdefault(name, record)
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """Count the readable messages of all topics."""
         return sum(topic.message_count for topic in self.topics.values())
 
     @property
-    def start_ns(self):
+    def start_ns(self) -> int | None:
         """Return the first log time in ns (int), or None without messages."""
         starts = [item.start for item in self._files if item.start is not None]
         return min(starts) if starts else None
 
     @property
-    def end_ns(self):
+    def end_ns(self) -> int | None:
         """Return the last log time in ns (int), or None without messages."""
         ends = [item.end for item in self._files if item.end is not None]
         return max(ends) if ends else None
 
     @property
-    def file_details(self):
+    def file_details(self) -> list[dict[str, Any]]:
         """
         Describe every file read, one dict each.
 
@@ -709,7 +689,8 @@ class BagReader:
                  'message_count': sum(item.counts.values()), 'header': item.header}
                 for item in self._files]
 
-    def messages(self, topics=None, file_index=None):
+    def messages(self, topics: Iterable[str] | None = None,
+                 file_index: int | None = None) -> Iterator[RecordedMessage]:
         """
         Iterate the messages in log-time order.
 
@@ -740,8 +721,8 @@ class BagReader:
         else:
             yield from heapq.merge(*streams, key=lambda message: message.log_time)
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagReader':
         return self
 
-    def __exit__(self, *exc_info):
+    def __exit__(self, *exc_info: object) -> None:
         return None

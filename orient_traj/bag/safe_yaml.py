@@ -7,6 +7,8 @@ longer than a limit and nesting deeper than :data:`MAX_DEPTH` (PyYAML composes n
 recursively).  rosbag2 writes none of these.
 
 """
+from typing import Any
+
 from orient_traj.bag.errors import BagError
 import yaml
 
@@ -29,7 +31,7 @@ def _at(name, mark):
     return name if mark is None else f'{name}, line {mark.line + 1}'
 
 
-def check(text, name, limit=MAX_YAML_CHARS):
+def check(text: str, name: str, limit: int = MAX_YAML_CHARS) -> None:
     """
     Refuse YAML text that is too long, nested too deep or uses aliases.
 
@@ -76,7 +78,7 @@ def _walk(text, name, loader):
             depth -= 1
 
 
-def load(text, name, limit=MAX_YAML_CHARS):
+def load(text: str, name: str, limit: int = MAX_YAML_CHARS) -> Any:
     """
     Return the YAML value of `text` once :func:`check` accepts it.
 

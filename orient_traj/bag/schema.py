@@ -30,7 +30,7 @@ _PRIMITIVES = frozenset((
     'int32', 'uint32', 'int64', 'uint64', 'string'))
 
 
-def split_type_name(type_name):
+def split_type_name(type_name: str) -> tuple[str, str]:
     """
     Split ``pkg/msg/Type`` (or ``pkg/Type``) into ``(pkg, Type)``.
 
@@ -87,7 +87,7 @@ def _msg_text(package, name):
 
 
 @functools.lru_cache(maxsize=None)
-def message_definition(type_name):
+def message_definition(type_name: str) -> str:
     """
     Return the full ``ros2msg`` text of a message type, as rosbag2 records it.
 
@@ -119,7 +119,7 @@ def message_definition(type_name):
 
 
 @functools.lru_cache(maxsize=None)
-def type_hash(type_name):
+def type_hash(type_name: str) -> str:
     """
     Return the ``RIHS01_...`` type description hash of a message type.
 

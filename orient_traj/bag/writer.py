@@ -1,25 +1,15 @@
 """
 Write rosbag2-compatible MCAP bags without ever blocking or failing the caller.
 
-Two levels:
-
-``BagWriter(bag_dir)``
-    A bag directory ``bag_dir/`` holding ``<dir name>_0.mcap`` and, once closed, a rosbag2
-    ``metadata.yaml`` (version 9).  ``add_topic(name, type_name, qos)`` declares a topic
-    (``qos`` an ``rclpy.qos.QoSProfile``), ``write(topic, data, stamp_ns)`` queues one
-    serialized message, ``add_metadata(name, {str: str})`` queues an MCAP metadata
-    record, ``flush()`` queues the end of the current chunk, ``close()`` (alias
-    ``finish()``; safe to call twice; also on leaving a ``with`` block) writes the
-    summary and ``metadata.yaml``.
-
-``Recorder(record_dir, run_name, topics, parameters, package_version)``
-    What the node uses: a ``BagWriter`` on ``record_dir/run_name/`` (made unique with a
-    ``_2``, ``_3``... suffix if that directory exists) with every ``(name, type_name,
-    qos)`` of ``topics`` declared and the metadata record ``orient_traj`` written first:
-    the run's ``parameters`` (strings as they are, other values as JSON), plus
-    ``package_version`` and ``run_name``.  Then ``write(topic, data, stamp_ns)`` and
-    ``close()``, as above; ``recorder.path`` is the bag directory and ``recorder.error``
-    the first write error (``None`` while all is well).
+``BagWriter(bag_dir)`` writes a bag directory ``bag_dir/`` holding ``<dir name>_0.mcap``
+and, once closed, a rosbag2 ``metadata.yaml`` (version 9, :mod:`orient_traj.bag.metadata`).
+``add_topic(name, type_name, qos)`` declares a topic (``qos`` an ``rclpy.qos.QoSProfile``),
+``write(topic, data, stamp_ns)`` queues one serialized message, ``add_metadata(name,
+{str: str})`` queues an MCAP metadata record, ``flush()`` queues the end of the current
+chunk, ``close()`` (alias ``finish()``; safe to call twice; also on leaving a ``with``
+block) writes the summary and ``metadata.yaml``.  The node records a run through
+:class:`orient_traj.bag.recorder.Recorder`, a ``BagWriter`` with the run's topics and
+parameters.
 
 How it stays off the caller's critical path: ``write`` only appends a tuple to a
 ``queue.SimpleQueue``; one background thread owns the file, puts the messages in MCAP
@@ -41,15 +31,12 @@ final metadata record ``rosbag2`` whose ``serialized_metadata`` is the bag metad
 
 """
 import atexit
-import contextlib
-import json
 import logging
 import os
 import queue
-import re
-import tempfile
 import threading
 import time
+from typing import Any, BinaryIO, Callable, cast, IO
 import weakref
 
 from mcap.opcode import Opcode
@@ -57,184 +44,21 @@ from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 from orient_traj.bag import schema
 from orient_traj.bag.errors import BagError
+from orient_traj.bag.metadata import bag_metadata, dump_yaml, write_metadata_yaml
 from orient_traj.bag.qos import qos_to_dict
+from rclpy.qos import QoSProfile
 
-#: The rosbag2 metadata version written (rosbag2_storage/bag_metadata.hpp, Jazzy).
-METADATA_VERSION = 9
-METADATA_FILE = 'metadata.yaml'
 #: Seconds between forced chunk ends: the most a SIGKILL can lose.
 FLUSH_INTERVAL = 0.25
 # How long the thread lets messages gather before it writes them (seconds).
 BATCH_INTERVAL = 0.01
 # A backstop on chunk size for bursts (a whole Path or MarkerArray goes in one message).
 CHUNK_SIZE = 256 * 1024
-# rosbag2 writes this starting time for a bag without messages (time_point::max()).
-EMPTY_START = 2 ** 63 - 1
 # The first byte of an MCAP chunk record.
 _CHUNK_OPCODE = bytes([Opcode.CHUNK])
 
 _LOG = logging.getLogger('orient_traj.bag')
-_OPEN_WRITERS = weakref.WeakSet()
-
-
-# Strings that YAML would read back as something else (numbers, booleans, null) or that
-# hold characters needing quotes; everything else is written plain, as yaml-cpp does.
-_PLAIN = re.compile(r'[A-Za-z_/][A-Za-z0-9_./-]*\Z')
-_SPECIAL = frozenset(('y', 'n', 'yes', 'no', 'true', 'false', 'on', 'off', 'null', 'nan',
-                      'inf'))
-
-
-def _scalar(value):
-    if value is None:
-        return '~'
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, int):
-        return str(value)
-    text = str(value)
-    if _PLAIN.match(text) and text.lower() not in _SPECIAL:
-        return text
-    return json.dumps(text, ensure_ascii=False)
-
-
-def _emit(value, indent, lines):
-    pad = ' ' * indent
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if isinstance(item, (dict, list)) and item:
-                lines.append(f'{pad}{key}:')
-                _emit(item, indent + 2, lines)
-            elif isinstance(item, list):
-                lines.append(f'{pad}{key}:')
-                lines.append(f'{pad}  []')
-            else:
-                lines.append(f'{pad}{key}: {_scalar(item)}')
-        return
-    for item in value:
-        if isinstance(item, dict) and item:
-            sub = []
-            _emit(item, indent + 2, sub)
-            lines.append(f'{pad}- {sub[0][indent + 2:]}')
-            lines.extend(sub[1:])
-        else:
-            lines.append(f'{pad}- {_scalar(item)}')
-
-
-def dump_yaml(value):
-    """
-    Write a dict or list as yaml-cpp's emitter does for rosbag2 metadata.
-
-    Block style, two spaces per level, sequences indented under their key, ``~`` for
-    null, ``""`` for an empty string and no newline at the end.
-
-    Parameters
-    ----------
-    value : dict or list
-        Nested dicts, lists, strings, ints, bools and None.
-
-    Returns
-    -------
-    str
-        The YAML text.
-
-    """
-    lines = []
-    _emit(value, 0, lines)
-    return '\n'.join(lines)
-
-
-def bag_metadata(files, topics, *, ros_distro=None, custom_data=None):
-    """
-    Build the rosbag2 ``BagMetadata`` mapping (version 9).
-
-    Parameters
-    ----------
-    files : list of (str, int or None, int or None, int)
-        Per storage file: its path relative to the bag directory, first and last log time
-        in ns (None without messages) and message count.
-    topics : list of dict
-        Per topic: ``name``, ``type``, ``offered_qos_profiles`` (list of dicts as
-        :func:`qos_to_dict` gives), ``type_description_hash`` and ``message_count``.
-    ros_distro : str, optional
-        Defaults to ``$ROS_DISTRO`` or ``jazzy``.
-    custom_data : dict of str, optional
-        rosbag2's free ``custom_data`` map.
-
-    Returns
-    -------
-    dict
-        Keys in rosbag2's order (rosbag2_storage/include/rosbag2_storage/yaml.hpp); an
-        empty bag gets rosbag2's starting time ``time_point::max()`` and duration 0.
-
-    """
-    def span(start, end):
-        if start is None:
-            return EMPTY_START, 0
-        return start, end - start
-
-    starts = [start for _, start, _, _ in files if start is not None]
-    ends = [end for _, _, end, _ in files if end is not None]
-    start, duration = span(min(starts) if starts else None, max(ends) if ends else None)
-    entries = []
-    for name, file_start, file_end, file_count in files:
-        file_start, file_duration = span(file_start, file_end)
-        entries.append({
-            'path': name,
-            'starting_time': {'nanoseconds_since_epoch': file_start},
-            'duration': {'nanoseconds': file_duration},
-            'message_count': file_count,
-        })
-    return {
-        'version': METADATA_VERSION,
-        'storage_identifier': 'mcap',
-        'duration': {'nanoseconds': duration},
-        'starting_time': {'nanoseconds_since_epoch': start},
-        'message_count': sum(topic['message_count'] for topic in topics),
-        'topics_with_message_count': [{
-            'topic_metadata': {
-                'name': topic['name'],
-                'type': topic['type'],
-                'serialization_format': topic.get('serialization_format', 'cdr'),
-                'offered_qos_profiles': topic['offered_qos_profiles'],
-                'type_description_hash': topic['type_description_hash'],
-            },
-            'message_count': topic['message_count'],
-        } for topic in topics],
-        'compression_format': '',
-        'compression_mode': '',
-        'relative_file_paths': [name for name, _, _, _ in files],
-        'files': entries,
-        'custom_data': dict(custom_data) if custom_data else None,
-        'ros_distro': ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy',
-    }
-
-
-def write_metadata_yaml(bag_dir, metadata):
-    """
-    Write ``bag_dir/metadata.yaml`` atomically (a crash leaves the old one or the new).
-
-    Parameters
-    ----------
-    bag_dir : str
-        The bag directory.
-    metadata : dict
-        As :func:`bag_metadata` returns.
-
-    """
-    path = os.path.join(bag_dir, METADATA_FILE)
-    # A fresh name made with O_EXCL: a link planted in the bag under a fixed temporary name
-    # would otherwise be written through.
-    descriptor, temporary = tempfile.mkstemp(prefix=METADATA_FILE + '.', suffix='.tmp',
-                                             dir=bag_dir)
-    try:
-        os.fchmod(descriptor, 0o644)
-        with open(descriptor, 'w', encoding='utf-8') as stream:
-            stream.write(dump_yaml({'rosbag2_bagfile_information': metadata}))
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temporary)
-        raise
+_OPEN_WRITERS: 'weakref.WeakSet[BagWriter]' = weakref.WeakSet()
 
 
 class _Topic:
@@ -242,12 +66,12 @@ class _Topic:
     # system); pending: messages in the chunk being built, or written but not yet flushed.
     __slots__ = ('name', 'type', 'qos', 'hash', 'channel_id', 'count', 'pending')
 
-    def __init__(self, name, type_name, qos):
+    def __init__(self, name: str, type_name: str, qos: QoSProfile):
         self.name = name
         self.type = type_name
         self.qos = [qos_to_dict(qos)]
         self.hash = schema.type_hash(type_name)
-        self.channel_id = None
+        self.channel_id: int | None = None
         self.count = 0
         self.pending = 0
 
@@ -264,11 +88,11 @@ class _Stream:
 
     """
 
-    def __init__(self, file, on_chunk):
+    def __init__(self, file: BinaryIO, on_chunk: Callable[[], None]):
         self.file = file
         self._on_chunk = on_chunk
 
-    def write(self, data):
+    def write(self, data: bytes) -> int:
         view = memoryview(data)
         while view:
             view = view[self.file.write(view):]
@@ -276,21 +100,21 @@ class _Stream:
             self._on_chunk()
         return len(data)
 
-    def tell(self):
+    def tell(self) -> int:
         return self.file.tell()
 
-    def flush(self):
+    def flush(self) -> None:
         self.file.flush()
 
-    def close(self):
+    def close(self) -> None:
         self.file.close()
 
     @property
-    def closed(self):
+    def closed(self) -> bool:
         return self.file.closed
 
 
-def _describe(err):
+def _describe(err: BaseException) -> str:
     if isinstance(err, OSError) and err.strerror:
         where = f' ({err.filename})' if err.filename else ''
         return f'{err.strerror}{where}'
@@ -314,26 +138,27 @@ class BagWriter:
 
     """
 
-    def __init__(self, bag_dir, *, library=None, on_error=None,
-                 flush_interval=FLUSH_INTERVAL):
+    def __init__(self, bag_dir: str, *, library: str | None = None,
+                 on_error: Callable[[str], object] | None = None,
+                 flush_interval: float = FLUSH_INTERVAL):
         self.path = os.path.abspath(bag_dir)
         self.file_name = os.path.basename(self.path) + '_0.mcap'
-        self.error = None
+        self.error: BaseException | None = None
         self._on_error = on_error or _LOG.error
         self._flush_interval = float(flush_interval)
-        self._topics = {}
-        self._order = []
-        self._schemas = {}
-        self._schema_ids = {}
-        self._start = None
-        self._end = None
+        self._topics: dict[str, _Topic] = {}
+        self._order: list[_Topic] = []
+        self._schemas: dict[str, bytes] = {}
+        self._schema_ids: dict[str, int] = {}
+        self._start: int | None = None
+        self._end: int | None = None
         self._closed = False
         self._bad_stamp_reported = False
         self._close_lock = threading.Lock()
-        self._queue = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
         self._put = self._queue.put
-        self._stream = None
-        self._writer = None
+        self._stream: _Stream | None = None
+        self._writer: Writer | None = None
         # Messages that will never reach the file: dropped by write() after the error (the
         # caller's thread), and those of the queue and the chunk the error lost (this one's).
         self._refused = 0
@@ -342,7 +167,8 @@ class BagWriter:
             os.makedirs(self.path, exist_ok=True)
             self._stream = _Stream(open(os.path.join(self.path, self.file_name), 'wb',
                                         buffering=0), self._commit)
-            self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE,
+            # The MCAP writer uses only write, tell, flush and close of its stream.
+            self._writer = Writer(cast(IO[bytes], self._stream), chunk_size=CHUNK_SIZE,
                                   compression=CompressionType.NONE)
             self._writer.start(profile='ros2',
                                library=library or f'orient_traj; {LIBRARY_IDENTIFIER}')
@@ -354,7 +180,7 @@ class BagWriter:
 
     # --- the caller's side: cheap, never raises for I/O -----------------------------------
 
-    def add_topic(self, name, type_name, qos):
+    def add_topic(self, name: str, type_name: str, qos: QoSProfile) -> None:
         """
         Declare a topic before writing to it.
 
@@ -377,7 +203,7 @@ class BagWriter:
         self._order.append(topic)
         self._put((self._register, topic))
 
-    def write(self, topic, data, stamp_ns):
+    def write(self, topic: str, data: bytes, stamp_ns: int) -> None:
         """
         Queue one serialized message; returns at once.
 
@@ -409,7 +235,7 @@ class BagWriter:
             return
         self._put((self._write_message, entry, data, stamp_ns))
 
-    def add_metadata(self, name, data):
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """
         Queue an MCAP metadata record.
 
@@ -427,11 +253,11 @@ class BagWriter:
             raise BagError(f'metadata {name}: keys and values must be strings, got {bad[0]!r}')
         self._put((self._write_metadata, name, dict(data)))
 
-    def flush(self):
+    def flush(self) -> None:
         """Queue the end of the current chunk: what came before reaches the file next."""
         self._put((self._flush_now,))
 
-    def close(self, timeout=30.0):
+    def close(self, timeout: float = 30.0) -> None:
         """
         Write what is queued, the summary and metadata.yaml; safe to call twice.
 
@@ -454,7 +280,7 @@ class BagWriter:
     finish = close
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """
         Count the messages that reached the file so far.
 
@@ -466,14 +292,14 @@ class BagWriter:
         return sum(topic.count for topic in self._order)
 
     @property
-    def lost_count(self):
+    def lost_count(self) -> int:
         """Count the messages given to `write` that a write error kept from the file."""
         return self._lost + self._refused
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagWriter':
         return self
 
-    def __exit__(self, *exc_info):
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
     # --- the background thread's side ------------------------------------------------------
@@ -495,13 +321,19 @@ class BagWriter:
         self._report(f'recording {self.path}: {_describe(err)}; streaming goes on without '
                      'recording')
 
+    @property
+    def _mcap(self) -> Writer:
+        # The thread runs the queued commands only while there is no error: the file is open.
+        assert self._writer is not None
+        return self._writer
+
     def _register(self, topic):
         schema_id = self._schema_ids.get(topic.type)
         if schema_id is None:
-            schema_id = self._writer.register_schema(
+            schema_id = self._mcap.register_schema(
                 name=topic.type, encoding='ros2msg', data=self._schemas[topic.type])
             self._schema_ids[topic.type] = schema_id
-        topic.channel_id = self._writer.register_channel(
+        topic.channel_id = self._mcap.register_channel(
             topic=topic.name, message_encoding='cdr', schema_id=schema_id,
             metadata={'offered_qos_profiles': dump_yaml(topic.qos),
                       'topic_type_hash': topic.hash})
@@ -510,7 +342,7 @@ class BagWriter:
         # Pending first: the chunk may fill up and be written with this message in it (and if
         # writing it fails, the message is lost with it).
         topic.pending += 1
-        self._writer.add_message(topic.channel_id, stamp_ns, data, stamp_ns, 0)
+        self._mcap.add_message(topic.channel_id, stamp_ns, data, stamp_ns, 0)
         if self._start is None or stamp_ns < self._start:
             self._start = stamp_ns
         if self._end is None or stamp_ns > self._end:
@@ -523,10 +355,10 @@ class BagWriter:
             topic.pending = 0
 
     def _flush_now(self):
-        self._writer.flush()
+        self._mcap.flush()
 
     def _write_metadata(self, name, data):
-        self._writer.add_metadata(name, data)
+        self._mcap.add_metadata(name, data)
 
     def _metadata(self):
         # Written only when every message reaches the file: pending ones count.
@@ -584,101 +416,21 @@ class BagWriter:
         self._finish()
 
     def _finish(self):
-        if self.error is None:
+        stream = self._stream
+        if self.error is None and stream is not None:
             try:
                 metadata = self._metadata()
-                self._writer.add_metadata('rosbag2', {'serialized_metadata': dump_yaml(metadata)})
-                self._writer.finish()
-                self._stream.close()
+                self._mcap.add_metadata('rosbag2', {'serialized_metadata': dump_yaml(metadata)})
+                self._mcap.finish()
+                stream.close()
                 write_metadata_yaml(self.path, metadata)
             except Exception as err:  # noqa: B902 - reported, never raised into the caller
                 self._fail(err)
-        if self._stream is not None and not self._stream.closed:
+        if stream is not None and not stream.closed:
             try:
-                self._stream.close()
+                stream.close()
             except OSError:
                 pass  # the first error was reported; the complete chunks are on disk
-
-
-def _reserve(record_dir, run_name):
-    os.makedirs(record_dir, exist_ok=True)
-    candidate, suffix = run_name, 1
-    while True:
-        path = os.path.join(record_dir, candidate)
-        try:
-            os.mkdir(path)
-            return path
-        except FileExistsError:
-            suffix += 1
-            candidate = f'{run_name}_{suffix}'
-
-
-def parameters_record(parameters, package_version, run_name):
-    """
-    Return the ``orient_traj`` metadata record: every value as a string.
-
-    Parameters
-    ----------
-    parameters : dict
-        Parameter name to value; strings are kept, other values written as JSON.
-    package_version : str
-        The orient_traj version that recorded the run.
-    run_name : str
-        The run's name (its directory name).
-
-    Returns
-    -------
-    dict of str to str
-        The record's key-value pairs.
-
-    """
-    record = {str(key): value if isinstance(value, str) else json.dumps(value)
-              for key, value in parameters.items()}
-    record['package_version'] = str(package_version)
-    record['run_name'] = str(run_name)
-    return record
-
-
-class Recorder(BagWriter):
-    """
-    One recorded run: ``record_dir/run_name/`` with its topics and parameters.
-
-    Parameters
-    ----------
-    record_dir : str
-        Where run directories go.
-    run_name : str
-        The run's name (see :func:`orient_traj.bag.naming.run_name`); a suffix is added if
-        a directory of that name exists.
-    topics : iterable of (str, str, rclpy.qos.QoSProfile)
-        Topic name, type name and offered QoS of every published topic.
-    parameters : dict
-        The run's parameters, written in the ``orient_traj`` metadata record.
-    package_version : str
-        The orient_traj version.
-    on_error : callable, optional
-        Called once with a one-line message on the first write error.
-
-    """
-
-    def __init__(self, record_dir, run_name, topics, parameters, package_version, *,
-                 on_error=None, flush_interval=FLUSH_INTERVAL):
-        try:
-            bag_dir = _reserve(record_dir, run_name)
-        except OSError as err:
-            bag_dir = os.path.join(record_dir, run_name)
-            reserve_error = err
-        else:
-            reserve_error = None
-        self.run_name = os.path.basename(bag_dir)
-        super().__init__(bag_dir, library=f'orient_traj {package_version}; {LIBRARY_IDENTIFIER}',
-                         on_error=on_error, flush_interval=flush_interval)
-        if reserve_error is not None:
-            self._fail(reserve_error)
-        self.add_metadata('orient_traj',
-                          parameters_record(parameters, package_version, self.run_name))
-        for name, type_name, qos in topics:
-            self.add_topic(name, type_name, qos)
 
 
 @atexit.register

@@ -5,7 +5,7 @@ import re
 import stat
 
 from orient_traj.errors import clip, fail, shown as shown_value
-from orient_traj.ros.params import MAX_PATH
+from orient_traj.ros.parameters import MAX_PATH
 import yaml
 
 # Flags of a --ros-args section whose value is the next argument.

@@ -4,11 +4,12 @@ import functools
 import struct
 
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, QuaternionStamped
+from geometry_msgs.msg import PoseStamped, QuaternionStamped
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
 import orient_traj as ot
+from orient_traj.ros import compat
 from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -351,11 +352,6 @@ class Restamped:
         return bytes(data)
 
 
-# The generated __init__ builds (and throws away) a default for every nested field, which
-# makes a Path of 1,000 poses cost ~20 ms; filling the slots directly, inline, takes ~2 ms.
-_new = object.__new__
-
-
 def path(frame_id, stamp_ns, stamps_ns, positions, quaternions):
     """
     Return the `nav_msgs/Path` of a sampled trajectory.
@@ -382,32 +378,18 @@ def path(frame_id, stamp_ns, stamps_ns, positions, quaternions):
     secs, nanosecs = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
     poses = []
     append = poses.append
+    made = compat.pose_stamped
     for sec, nanosec, (px, py, pz), (qx, qy, qz, qw) in zip(
             secs.tolist(), nanosecs.tolist(), np.asarray(positions, float).tolist(),
             np.asarray(quaternions, float).tolist()):
-        time = _new(Time)
-        time._check_fields, time._sec, time._nanosec = False, sec, nanosec
-        header = _new(Header)
-        header._check_fields, header._stamp, header._frame_id = False, time, frame_id
-        point = _new(Point)
-        point._check_fields, point._x, point._y, point._z = False, px, py, pz
-        quat = _new(Quaternion)
-        quat._check_fields, quat._x, quat._y, quat._z, quat._w = False, qx, qy, qz, qw
-        pose = _new(Pose)
-        pose._check_fields, pose._position, pose._orientation = False, point, quat
-        stamped = _new(PoseStamped)
-        stamped._check_fields, stamped._header, stamped._pose = False, header, pose
-        append(stamped)
+        # Without the generated __init__s (see compat.pose_stamped): ten times faster.
+        append(made(sec, nanosec, frame_id, px, py, pz, qx, qy, qz, qw))
     return Path(header=Header(stamp=stamp(stamp_ns), frame_id=frame_id), poses=poses)
 
 
 def _points(xyz):
-    points = []
-    for x, y, z in np.asarray(xyz, float).tolist():
-        point = _new(Point)
-        point._check_fields, point._x, point._y, point._z = False, x, y, z
-        points.append(point)
-    return points
+    point = compat.point
+    return [point(x, y, z) for x, y, z in np.asarray(xyz, float).tolist()]
 
 
 def _marker(header, ns, marker_id, kind, width, rgba=(1.0, 1.0, 1.0, 1.0)):

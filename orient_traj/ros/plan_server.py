@@ -20,7 +20,7 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.errors import fail
-from orient_traj.ros import messages, params, realtime
+from orient_traj.ros import messages, parameters, realtime
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -37,7 +37,7 @@ MAX_POSES = 200_000
 def _check_request(request):
     """Refuse what the request itself holds: its frame ids, its tolerance."""
     for name, header in (('start', request.start.header), ('goal', request.goal.header)):
-        reason = params.frame_rule(f'{name}.header.frame_id', header.frame_id)
+        reason = parameters.frame_rule(f'{name}.header.frame_id', header.frame_id)
         if reason:
             raise ot.OrientationError(reason)
     if not (math.isfinite(request.tolerance) and request.tolerance >= 0.0):
@@ -56,7 +56,7 @@ def answer(values, request, now_ns, logger):
     Parameters
     ----------
     values : dict
-        Every parameter of `params.NAMES` by name.
+        Every parameter of `parameters.NAMES` by name.
     request : nav_msgs.srv.GetPlan.Request
         The request.
     now_ns : int
@@ -91,7 +91,7 @@ def answer(values, request, now_ns, logger):
         for name, (_, position) in zip(('start', 'goal'), ends):
             if position is not None and not np.isfinite(position).all():
                 fail(name, 'position must be finite', _triple(position))
-        traj, notes = params.plan(values, start=ends[0][0], goal=ends[1][0])
+        traj, notes = parameters.plan(values, start=ends[0][0], goal=ends[1][0])
         positions = traj.positions
         if ends[0][0] is not None or ends[1][0] is not None:
             first = positions[0] if ends[0][1] is None else ends[0][1]

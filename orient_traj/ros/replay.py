@@ -37,7 +37,8 @@ import numpy as np
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.qos import qos_from_dict
 from orient_traj.bag.reader import BagReader
-from orient_traj.errors import shown
+from orient_traj.errors import OrientationError, shown
+from orient_traj.ros import compat
 import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidTopicNameException
@@ -142,17 +143,13 @@ def message_class(type_name):
         found = getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError):
         found = None
-    metaclass = type(found)
-    if not isinstance(found, type) or metaclass.__name__ != f'Metaclass_{name}' \
-            or not hasattr(metaclass, '_TYPE_SUPPORT') \
-            or not callable(getattr(found, 'get_fields_and_field_types', None)) \
-            or found.__module__.rpartition('.')[0] != f'{package}.msg':
+    if not compat.is_generated_message(found, package, name):
         raise BagError(f'type: {type_name} has no generated Python message class here, so '
                        'it cannot be published')
     return found
 
 
-def check_topic_name(what, name):
+def check_topic_name(what, name, error=OrientationError):
     """
     Refuse a name no publisher can have, in one line.
 
@@ -162,11 +159,13 @@ def check_topic_name(what, name):
         What the name is, for the message (``remap``, ``topic``).
     name : str
         A topic name, absolute or relative to the replay node (``/``).
+    error : type
+        The exception to raise: `BagError` for a name the bag holds.
 
     Raises
     ------
-    orient_traj.bag.errors.BagError
-        ``what: NAME is not a valid ROS topic name: rule``.
+    orient_traj.OrientationError
+        ``what: NAME is not a valid ROS topic name: rule``, as `error`.
 
     """
     try:
@@ -176,8 +175,7 @@ def check_topic_name(what, name):
         # rclpy's own text is three lines (name, caret) or names rcl's source file.
         rule = str(err).splitlines()[0].partition(', at ')[0].rstrip(':')
         rule = rule.replace('Invalid topic name: ', '').replace(f'{name!r} ', '')
-        raise BagError(f'{what}: {_shown(name)} is not a valid ROS topic name: {rule}') \
-            from None
+        raise error(f'{what}: {_shown(name)} is not a valid ROS topic name: {rule}') from None
 
 
 def parse_remap(rules):
@@ -196,7 +194,7 @@ def parse_remap(rules):
 
     Raises
     ------
-    orient_traj.bag.errors.BagError
+    orient_traj.OrientationError
         For a rule without ``:=`` or whose ``TO`` is not a valid topic name.
 
     """
@@ -204,7 +202,7 @@ def parse_remap(rules):
     for rule in rules or ():
         source, sep, target = rule.partition(':=')
         if not sep or not source or not target:
-            raise BagError(f'remap: must be FROM:=TO, got {rule!r}')
+            raise OrientationError(f'remap: must be FROM:=TO, got {rule!r}')
         check_topic_name('remap', target)
         mapping[source] = target
     return mapping
@@ -285,9 +283,9 @@ def _check_number(name, value, minimum, strict, maximum=MAX_SECONDS):
     if not math.isfinite(number) or number < minimum or (strict and number <= minimum):
         rule = f'> {minimum:g}' if strict else f'>= {minimum:g}'
         shown = value if isinstance(value, str) and math.isnan(number) else number
-        raise BagError(f'{name}: must be a finite number {rule}, got {shown!r}')
+        raise OrientationError(f'{name}: must be a finite number {rule}, got {shown!r}')
     if number > maximum:
-        raise BagError(f'{name}: must be at most {maximum:g}, got {number:g}')
+        raise OrientationError(f'{name}: must be at most {maximum:g}, got {number:g}')
     return number
 
 
@@ -340,8 +338,8 @@ def _first_kept(reader, index, start_offset):
         head = next(messages, None)
     if head is None:
         length = ((reader.end_ns or 0) - (reader.start_ns or 0)) / 1e9
-        raise BagError(f'start-offset: must be within the bag ({length:.3f} s), '
-                       f'got {start_offset:g}')
+        raise OrientationError(f'start-offset: must be within the bag ({length:.3f} s), '
+                               f'got {start_offset:g}')
 
     def stream():
         yield head
@@ -359,7 +357,7 @@ def _publishable(reader, name, remap):
     """Return (class, QoS) of a recorded topic, or raise why it cannot be replayed."""
     info = reader.topics[name]
     if name not in remap:
-        check_topic_name('topic', name)
+        check_topic_name('topic', name, BagError)
     if info.serialization_format != 'cdr':
         raise BagError(f'encoding: must be cdr to be published, got '
                        f'{shown(info.serialization_format)}')
@@ -416,130 +414,227 @@ def replay(bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
     ReplayResult
         Messages sent and their lateness.
 
+    Raises
+    ------
+    orient_traj.OrientationError
+        An option that cannot be (a rate, a remap rule, a topic not in the bag, ...).
+    orient_traj.bag.errors.BagError
+        The bag cannot be read, or holds nothing that can be replayed here.
+
     """
-    rate = _check_number('rate', rate, 0.0, True, RATE_RANGE[1])
-    if rate < RATE_RANGE[0]:
-        raise BagError(f'rate: must be at least {RATE_RANGE[0]:g}, got {rate:g}')
-    start_offset = _check_number('start-offset', start_offset, 0.0, False)
-    delay = _check_number('delay', delay, 0.0, False)
-    wait = _check_number('wait', wait, 0.0, False)
-    remap = dict(remap or {})
-    for target in remap.values():
-        check_topic_name('remap', target)
+    player = Player(bag, rate=rate, loop=loop, topics=topics, remap=remap, clock=clock,
+                    start_offset=start_offset, delay=delay, wait=wait, warn=warn,
+                    ros_args=ros_args)
+    return player.play(stop=stop, on_start=on_start)
+
+
+class Player:
+    """
+    A bag checked for replay: its options, its topics, its first message; `play` replays it.
+
+    Everything is checked when it is made, before anything is published; the parameters
+    are those of `replay`. It plays once: the first pass reads on from the first message
+    found here.
+
+    """
+
+    def __init__(self, bag, *, rate=1.0, loop=False, topics=None, remap=None, clock=False,
+                 start_offset=0.0, delay=0.0, wait=5.0, warn=None, ros_args=None):
+        self.rate = _check_number('rate', rate, 0.0, True, RATE_RANGE[1])
+        if self.rate < RATE_RANGE[0]:
+            raise OrientationError(f'rate: must be at least {RATE_RANGE[0]:g}, '
+                                   f'got {self.rate:g}')
+        start_offset = _check_number('start-offset', start_offset, 0.0, False)
+        self.delay = _check_number('delay', delay, 0.0, False)
+        self.wait = _check_number('wait', wait, 0.0, False)
+        self.loop, self.clock = loop, clock
+        self.remap = dict(remap or {})
+        for target in self.remap.values():
+            check_topic_name('remap', target)
+        self._rcl_args = _rcl_args(ros_args)
+        self.reader = BagReader(bag)
+        if self.reader.truncated and self.reader.message_count == 0:
+            raise BagError(f'{self.reader.path}: truncated before its first complete chunk: no '
+                           'message is readable (orient-traj info --reindex keeps what is)')
+        self._choose(topics, warn or warnings.warn)
+        self._index = {name: position for position, name in enumerate(self.chosen)}
+        self.first_ns, skipped, self._head = _first_kept(self.reader, self._index, start_offset)
+        self._expected = max(0, sum(self.reader.topics[name].message_count
+                                    for name in self.chosen) - skipped)
+
+    def _choose(self, topics, warn):
+        """Keep the topics to replay that can be published here: `chosen` and their types."""
+        reader = self.reader
+        chosen = list(reader.topics) if topics is None else list(dict.fromkeys(topics))
+        unknown = [name for name in chosen + list(self.remap) if name not in reader.topics]
+        if unknown:
+            raise OrientationError(f'topics: {_shown(unknown[0])} is not in the bag; it has '
+                                   f'{_listed(reader.topics)}')
+        self._classes, self._profiles = {}, {}
+        for name in chosen:
+            try:
+                self._classes[name], self._profiles[name] = _publishable(reader, name,
+                                                                         self.remap)
+            except BagError as err:
+                if topics is not None:
+                    raise BagError(f'topics: {_shown(name)}: {err}') from None
+                warn(f'skipping {_shown(name)}: {err}')
+        self.chosen = [name for name in chosen if name in self._classes]
+        if not self.chosen:
+            raise BagError(f'{reader.path}: nothing to replay: no topic that can be published '
+                           'here')
+
+    def play(self, stop=None, on_start=None):
+        """
+        Replay the bag once (or until `stop` if it loops); return a `ReplayResult`.
+
+        Parameters
+        ----------
+        stop : threading.Event, optional
+            Set it to end the replay early.
+        on_start : callable, optional
+            Called with no argument just before the first message.
+
+        """
+        context = rclpy.Context()
+        rclpy.init(args=self._rcl_args, context=context)
+        node = None
+        try:
+            node = rclpy.create_node(NODE_NAME, context=context)
+            publishers = [node.create_publisher(self._classes[name],
+                                                self.remap.get(name, name),
+                                                self._profiles[name]) for name in self.chosen]
+            ticks = None
+            if self.clock:
+                clock_class = message_class('rosgraph_msgs/msg/Clock')
+                ticks = clock_class, node.create_publisher(
+                    clock_class, CLOCK_TOPIC,
+                    QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            stop = stop or threading.Event()
+            self._wait_for_subscribers(publishers, stop)
+            if self.delay:
+                _sleep_until(time.monotonic_ns() + round(self.delay * 1e9), stop)
+            timeline = _Timeline(self, [publisher.publish for publisher in publishers], ticks)
+            if on_start is not None:
+                on_start()
+            timeline.run(stop)
+            return ReplayResult(timeline.sent, timeline.scheduled(self._expected),
+                                np.frombuffer(timeline.lateness, dtype=np.int64),
+                                {name: self.remap.get(name, name) for name in self.chosen},
+                                _acknowledged(publishers), timeline.clock_sent,
+                                timeline.interrupted)
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+
+    def _wait_for_subscribers(self, publishers, stop):
+        """Wait until every topic with a message to send has a subscriber, or `wait` s."""
+        awaited = [publisher for name, publisher in zip(self.chosen, publishers)
+                   if self.reader.topics[name].message_count]
+        deadline = time.monotonic() + self.wait
+        while time.monotonic() < deadline and not stop.is_set() and not all(
+                publisher.get_subscription_count() > 0 for publisher in awaited):
+            time.sleep(0.01)
+
+    def passes(self):
+        """Yield the ``(log_time, target, data)`` of each pass over the bag, as it is read."""
+        first, index = self.first_ns, self._index
+        messages = _kept(self._head, index, first)
+        while True:
+            yield _with_ticks(messages, first) if self.clock else messages
+            # Each loop reads the bag again.
+            messages = _kept(self.reader.messages(self.chosen), index, first)
+
+
+class _Timeline:
+    """The passes of a `Player` published at their due times, and what it took."""
+
+    def __init__(self, player, publish, ticks):
+        self._player = player
+        self._publish = publish
+        # (the Clock class, its publisher) with --clock, else None.
+        self._ticks = ticks
+        self.lateness = array.array('q')
+        # The first pass's message gaps, for the loop period.
+        self._gaps = array.array('q')
+        self.sent = self.clock_sent = 0
+        self.interrupted = False
+        self._passes = self._per_pass = self._count = 0
+
+    def run(self, stop):
+        """Publish pass after pass until the end (or `stop`, or Ctrl-C)."""
+        player = self._player
+        base = time.monotonic_ns()
+        try:
+            for items in player.passes():
+                if stop.is_set():
+                    break
+                self._passes += 1
+                last = self._pass(items, base, stop)
+                if last is None:
+                    break
+                if self._passes == 1:
+                    self._per_pass = self._count
+                if not (player.loop and self._count):
+                    break
+                # A loop starts again one typical message period after the last.
+                period = int(np.median(self._gaps)) if len(self._gaps) else 0
+                base += round((last - player.first_ns + period) / player.rate)
+        except KeyboardInterrupt:
+            self.interrupted = True
+
+    def _pass(self, items, base, stop):
+        """Publish one pass; return its last log time, or None if `stop` cut it short."""
+        first, rate = self._player.first_ns, self._player.rate
+        now = time.monotonic_ns
+        self._count, last, previous = 0, first, None
+        for log_time, target, data in items:
+            due = base + round((log_time - first) / rate)
+            if not _sleep_until(due, stop):
+                return None
+            if target is None:
+                clock_class, clock_publisher = self._ticks
+                tick = clock_class()
+                _clock_stamp(tick.clock, log_time)
+                clock_publisher.publish(tick)
+                self.clock_sent += 1
+                continue
+            self._publish[target](data)
+            self.lateness.append(now() - due)
+            self.sent += 1
+            self._count += 1
+            if self._passes == 1 and previous is not None and log_time > previous \
+                    and len(self._gaps) < PERIOD_SAMPLES:
+                self._gaps.append(log_time - previous)
+            previous, last = log_time, max(last, log_time)
+        return last
+
+    def scheduled(self, expected):
+        """Return the messages scheduled: an unfinished first pass counts `expected`."""
+        if self._per_pass:
+            return self._per_pass * self._passes
+        return max(self._count, expected) if self._passes else 0
+
+
+def _rcl_args(ros_args):
+    """Return rcl's arguments of the replay node, or refuse what rcl could not parse."""
     rcl_args = [NODE_NAME] + list(ros_args or ())
     try:
         # Parses as rclpy.init will, without rcl's own log line on a mistake.
         remove_ros_args(rcl_args)
     except RuntimeError as err:
         rule = str(err).partition(', at /')[0].replace('Failed to parse ROS arguments: ', '')
-        raise BagError(f'ros-args: {rule}') from None
-    reader = BagReader(bag)
-    if reader.truncated and reader.message_count == 0:
-        raise BagError(f'{reader.path}: truncated before its first complete chunk: no '
-                       'message is readable (orient-traj info --reindex keeps what is)')
-    chosen = list(reader.topics) if topics is None else list(dict.fromkeys(topics))
-    unknown = [name for name in chosen + list(remap) if name not in reader.topics]
-    if unknown:
-        raise BagError(f'topics: {_shown(unknown[0])} is not in the bag; it has '
-                       f'{_listed(reader.topics)}')
-    classes, profiles = {}, {}
-    for name in chosen:
-        try:
-            classes[name], profiles[name] = _publishable(reader, name, remap)
-        except BagError as err:
-            if topics is not None:
-                raise BagError(f'topics: {_shown(name)}: {err}') from None
-            (warn or warnings.warn)(f'skipping {_shown(name)}: {err}')
-    chosen = [name for name in chosen if name in classes]
-    if not chosen:
-        raise BagError(f'{reader.path}: nothing to replay: no topic that can be published '
-                       'here')
-    index = {name: position for position, name in enumerate(chosen)}
-    first, skipped, messages = _first_kept(reader, index, start_offset)
-    expected = max(0, sum(reader.topics[name].message_count for name in chosen) - skipped)
+        raise OrientationError(f'ros-args: {rule}') from None
+    return rcl_args
 
-    context = rclpy.Context()
-    rclpy.init(args=rcl_args, context=context)
-    node = None
-    try:
-        node = rclpy.create_node(NODE_NAME, context=context)
-        publishers = [node.create_publisher(classes[name], remap.get(name, name),
-                                            profiles[name]) for name in chosen]
-        clock_publisher = clock_class = None
-        if clock:
-            clock_class = message_class('rosgraph_msgs/msg/Clock')
-            clock_publisher = node.create_publisher(
-                clock_class, CLOCK_TOPIC,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        stop = stop or threading.Event()
-        # Topics without a message to send need no listener.
-        awaited = [publisher for name, publisher in zip(chosen, publishers)
-                   if reader.topics[name].message_count]
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and not stop.is_set() and not all(
-                publisher.get_subscription_count() > 0 for publisher in awaited):
-            time.sleep(0.01)
-        if delay:
-            _sleep_until(time.monotonic_ns() + round(delay * 1e9), stop)
-        lateness = array.array('q')
-        sent = clock_sent = passes = per_pass = count = 0
-        publish = [publisher.publish for publisher in publishers]
-        now = time.monotonic_ns
-        if on_start is not None:
-            on_start()
-        base = now()
-        interrupted = False
-        gaps = array.array('q')
-        try:
-            while not stop.is_set():
-                if passes:
-                    messages = _kept(reader.messages(chosen), index, first)
-                else:
-                    messages = _kept(messages, index, first)
-                items = _with_ticks(messages, first) if clock else messages
-                passes += 1
-                count, last, previous = 0, first, None
-                for log_time, target, data in items:
-                    due = base + round((log_time - first) / rate)
-                    if not _sleep_until(due, stop):
-                        break
-                    if target is None:
-                        tick = clock_class()
-                        _clock_stamp(tick.clock, log_time)
-                        clock_publisher.publish(tick)
-                        clock_sent += 1
-                        continue
-                    publish[target](data)
-                    lateness.append(now() - due)
-                    sent += 1
-                    count += 1
-                    if passes == 1 and previous is not None and log_time > previous \
-                            and len(gaps) < PERIOD_SAMPLES:
-                        gaps.append(log_time - previous)
-                    previous, last = log_time, max(last, log_time)
-                else:
-                    if passes == 1:
-                        per_pass = count
-                    if loop and count:
-                        # A loop starts again one typical message period after the last.
-                        period = int(np.median(gaps)) if len(gaps) else 0
-                        base += round((last - first + period) / rate)
-                        continue
-                break
-        except KeyboardInterrupt:
-            interrupted = True
-        # An unfinished first pass counts what the bag's index announces.
-        scheduled = per_pass * passes if per_pass else max(count, expected) if passes else 0
-        acknowledged = True
-        ack_deadline = time.monotonic() + ACK_TIMEOUT
-        for publisher in publishers:
-            remaining = max(0.0, ack_deadline - time.monotonic())
-            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
-                acknowledged = False
-        return ReplayResult(sent, scheduled, np.frombuffer(lateness, dtype=np.int64),
-                            {name: remap.get(name, name) for name in chosen}, acknowledged,
-                            clock_sent, interrupted)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+
+def _acknowledged(publishers):
+    """Wait (at most ACK_TIMEOUT s in all) until reliable subscribers acknowledged all."""
+    acknowledged = True
+    deadline = time.monotonic() + ACK_TIMEOUT
+    for publisher in publishers:
+        remaining = max(0.0, deadline - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
+            acknowledged = False
+    return acknowledged

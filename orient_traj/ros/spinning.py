@@ -1,6 +1,8 @@
 """Executors stopped safely: rclpy may crash on a node destroyed while a thread spins it."""
 import threading
 
+from orient_traj.ros import compat
+
 # How long one spin_once waits for work before the thread looks whether it should stop.
 SPIN_POLL_S = 0.1
 STOP_TIMEOUT_S = 10.0
@@ -78,8 +80,6 @@ def settle(executor, timeout=STOP_TIMEOUT_S):
         If a callback still runs after `timeout`.
 
     """
-    # A MultiThreadedExecutor runs callbacks in its pool after spinning has ended, and rclpy
-    # 7.1's Executor.shutdown() means to wait for them but does not (it tests the flag it has
-    # just set): the executor's own count of running callbacks is the only place to wait on.
-    if not executor._work_tracker.wait(timeout):
+    # Not executor.shutdown(), which does not wait for them (see compat.wait_for_callbacks).
+    if not compat.wait_for_callbacks(executor, timeout):
         raise RuntimeError(f'a callback still runs {timeout:g} s after spinning ended')

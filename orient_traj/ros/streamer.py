@@ -1,0 +1,220 @@
+"""
+One run streamed at its fixed rate: the schedule, what is published next, the catch-up.
+
+A `Streamer` knows nothing of the node: it is given a clock, a publish callable and a
+logger, so that a test can drive it with a fake clock and a list.
+
+"""
+import threading
+
+import orient_traj as ot
+from orient_traj.errors import clip
+from orient_traj.ros import messages
+
+NS_PER_S = messages.NS_PER_S
+# The topics a sample publishes, in order.
+STREAMED = ('pose', 'orientation', 'twist')
+# A run that fell behind (Fast DDS held a write while it opened another participant's
+# shared-memory port, see `middleware`; or the machine stalled) sends its backlog BURST
+# samples at a time, CATCH_UP times faster than the rate, until it is on schedule again.
+# All at once, hundreds of samples overflow the transport's queues, and with keep-last-10
+# the middleware cannot resend what it dropped. Stamps stay those of the schedule; a
+# simulated clock's jumps are followed at once, as before.
+BURST = 10
+CATCH_UP = 4
+# How long the streaming thread waits on a simulated clock before looking again; every
+# /clock update wakes it sooner.
+SIM_POLL_S = 0.1
+
+
+class RunError(RuntimeError):
+    """A run cannot start now: the message says why."""
+
+
+def refused(err):
+    """
+    Return the one line that says why a run could not be built, or went on no more.
+
+    Parameters
+    ----------
+    err : Exception
+        What building or streaming the run raised.
+
+    Returns
+    -------
+    str
+        The reason of a refusal of ours as it is; any other failure named by its type.
+
+    """
+    if isinstance(err, (ot.OrientationError, RunError)):
+        return str(err)
+    if isinstance(err, MemoryError):
+        return 'not enough memory to build the run (see README Limits)'
+    text = ' '.join(str(err).split())
+    return f'the run could not be built: {type(err).__name__}' + (
+        f': {clip(text)}' if text else '')
+
+
+class Streamer:
+    """
+    One run: sample j published at ``start + j/rate``, on its own thread.
+
+    What is published next is `published` alone: sample j is `sample` (j); `step` publishes
+    every sample due, or the next burst of a backlog; the thread (`start`) repeats it and
+    waits, until the run ends (`stop`, the goal of a ``once`` run, an error).
+
+    Parameters
+    ----------
+    number : int
+        The run's number, for the log.
+    values : dict
+        The parameters it was planned with (``mode`` and ``rate`` are read).
+    forward, backward : dict
+        ``{'pose': ..., 'orientation': ..., 'twist': ...}``, each a sequence whose
+        ``stamped(i, stamp_ns)`` is message i serialized with that stamp
+        (`messages.stream`); `backward` is the way back of ``pingpong`` (else unused).
+    start_ns : int
+        The stamp of sample 0 on `clock`.
+    clock : rclpy.clock.Clock
+        Read through ``now().nanoseconds`` and ``ros_time_is_active`` (simulated time).
+    publish : callable
+        ``publish(topic, data, stamp_ns)`` of every message, topic one of `STREAMED`.
+    logger : logger
+        Where the end of the run is said (``info``, ``warning``, ``error``).
+    online : callable, optional
+        Returns whether the process's ROS context still runs: an error once it is shut
+        down is the shutdown's (the run ``shut down``), not the run's.
+    recorder : orient_traj.bag.recorder.Recorder, optional
+        The run's bag: closed when the run ends, and what it holds said then.
+
+    """
+
+    def __init__(self, number, values, forward, backward, start_ns, *, clock, publish, logger,
+                 online=lambda: True, recorder=None):
+        self.number = number
+        self.values = values
+        self.forward = forward
+        self.backward = backward
+        self.count = len(forward['pose'])
+        self.total = self.count if values['mode'] == 'once' else None
+        self.schedule = messages.Schedule(start_ns, values['rate'])
+        self.recorder = recorder
+        #: Samples published so far: the index of the next one.
+        self.published = 0
+        #: Times a look at the clock found more than one sample due.
+        self.late = 0
+        #: Why the run ended (``completed``, ``stopped``, ...), None while it runs.
+        self.end = None
+        self.thread = None
+        self._clock = clock
+        self._publish = publish
+        self._logger = logger
+        self._online = online
+        self._pingpong = values['mode'] == 'pingpong'
+        # Behind schedule by more than a burst, the backlog goes out a burst at a time,
+        # CATCH_UP times faster than the rate (see CATCH_UP).
+        self._pause_s = BURST / (CATCH_UP * values['rate'])
+        self._wake = threading.Event()
+
+    def sample(self, j):
+        """Return (messages, row) of sample `j`: its row i of `forward` or `backward`."""
+        cycle, i = divmod(j, self.count)
+        return (self.backward if self._pingpong and cycle % 2 else self.forward), i
+
+    def step(self):
+        """
+        Publish every sample due now, or the next `BURST` of a backlog.
+
+        Returns
+        -------
+        float or None
+            Seconds until it is worth looking again (<= 0: at once); None once the run has
+            published its last sample (`end` is then ``completed``).
+
+        """
+        clock = self._clock
+        j = self.published
+        last = self.schedule.due(clock.now().nanoseconds)
+        if self.total is not None:
+            last = min(last, self.total - 1)
+        if last > j:
+            self.late += 1
+        catching_up = last - j >= BURST and not clock.ros_time_is_active
+        if catching_up:
+            last = j + BURST - 1
+        while j <= last:
+            rows, i = self.sample(j)
+            stamp_ns = self.schedule.stamp(j)
+            for topic in STREAMED:
+                self._publish(topic, rows[topic].stamped(i, stamp_ns), stamp_ns)
+            j += 1
+            self.published = j
+        if j == self.total:
+            self.end = 'completed'
+            return None
+        if catching_up:
+            return self._pause_s
+        if clock.ros_time_is_active:
+            return SIM_POLL_S
+        return (self.schedule.stamp(j) - clock.now().nanoseconds) / NS_PER_S
+
+    def start(self):
+        """Start the streaming thread."""
+        self.thread = threading.Thread(target=self._stream, name=f'orient_traj run {self.number}',
+                                       daemon=True)
+        self.thread.start()
+
+    def wake(self):
+        """Make the streaming thread look at the clock now (a /clock update)."""
+        self._wake.set()
+
+    def stop(self, why):
+        """
+        End the run as `why` (unless it has ended already) and wait for its thread.
+
+        Returns
+        -------
+        bool
+            Whether the thread was still running.
+
+        """
+        if self.thread is None or not self.thread.is_alive():
+            return False
+        if self.end is None:
+            self.end = why
+        self._wake.set()
+        self.thread.join()
+        return True
+
+    def _stream(self):
+        try:
+            while self.end is None:
+                self._wake.clear()
+                timeout = self.step()
+                if timeout is None:
+                    break
+                if timeout > 0:
+                    self._wake.wait(timeout)
+        except Exception as err:  # noqa: B902 - the run ends; the node and its services stay
+            # SIGINT may shut the context down under the thread before the node can stop it.
+            self.end = f'ended by an error: {refused(err)}' if self._online() else 'shut down'
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+        self._say_end()
+
+    def _say_end(self):
+        schedule, j, logger = self.schedule, self.published, self._logger
+        span = (schedule.stamp(j - 1) - schedule.start_ns) / NS_PER_S if j else 0.0
+        say = logger.error if self.end.startswith('ended by an error') else logger.info
+        say(f'run {self.number} {self.end}: {j} samples published, span {span:.6f} s, '
+            f'{self.late} late ticks')
+        recorder = self.recorder
+        if recorder is not None:
+            line = (f'run {self.number} recorded {recorder.message_count} messages in '
+                    f'{recorder.path}')
+            if recorder.error is None:
+                logger.info(line)
+            else:
+                logger.warning(line + f' (recording stopped at the error above; '
+                               f'{recorder.lost_count} messages lost to it)')

@@ -1,0 +1,414 @@
+"""The node against hostile texts, requests, arguments and disks: one short line; it runs on."""
+import errno
+import io
+import math
+import os
+import resource
+import signal
+import subprocess
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.srv import GetPlan
+from orient_traj import errors
+from orient_traj.bag import writer as writer_module
+from orient_traj.bag.reader import BagReader
+from orient_traj.bag.writer import BagWriter
+from orient_traj.ros import arguments, messages
+from orient_traj.ros.node import OrientTrajNode
+from orient_traj.ros.spinning import Spinner
+import pytest
+from rcl_interfaces.msg import Log
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from std_srvs.srv import Trigger
+from support import NODE, parameter_request, wait
+
+NAMESPACE = '/hostile'
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+# What a refusal may take: the rule, the name and the first 60 characters of the value.
+SHORT = 300
+GiB = 1024 ** 3
+# The address space the longest run (2,000,000 samples at 10 kHz) is held to. It peaks at
+# ~0.85 GB resident and ~1.75 GB of address space (threads' stacks, Fast DDS, numpy); building
+# every message and the whole Path up front took 3.1 GB resident.
+MAX_RUN_ADDRESS_SPACE = int(2.5 * GiB)
+# What a refused launch may use: reading /dev/zero to its end took 3.4 GB.
+LAUNCH_ADDRESS_SPACE = 1 * GiB
+
+
+def one_short_line(text):
+    """Assert `text` is one line short enough for a log, whatever was sent; return it."""
+    text = text.strip()
+    assert '\n' not in text and len(text) < SHORT, text[:2 * SHORT]
+    return text
+
+
+@pytest.fixture(scope='module')
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+class Running:
+    """The node in-process at 100 Hz, and a client that hears /rosout."""
+
+    def __init__(self, **overrides):
+        values = {'duration': 0.05, 'rate': 100.0, **overrides}
+        self.node = OrientTrajNode(namespace=NAMESPACE, parameter_overrides=[
+            Parameter(name, value=value) for name, value in values.items()])
+        self.client = rclpy.create_node('hostile_client')
+        self.logs = []
+        self.lock = threading.Lock()
+        self.client.create_subscription(Log, '/rosout', self._log, DEEP)
+        executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
+        executors[0].add_node(self.node)
+        executors[1].add_node(self.client)
+        self.spinners = [Spinner(e) for e in executors]
+
+    def _log(self, msg):
+        with self.lock:
+            self.logs.append(msg)
+
+    def logged(self, part):
+        """Wait for the /rosout lines holding `part`; return them."""
+        found = []
+
+        def seen():
+            with self.lock:
+                found[:] = [m.msg for m in self.logs if part in m.msg]
+            return found
+
+        wait(seen, f'{part!r} in /rosout')
+        return found
+
+    def call(self, srv_type, name, request, prefix=NAMESPACE):
+        client = self.client.create_client(srv_type, f'{prefix}/orient_traj/{name}')
+        try:
+            wait(client.service_is_ready, name)
+            future = client.call_async(request)
+            wait(future.done, f'the answer of {name}', timeout=120.0)
+            return future.result()
+        finally:
+            self.client.destroy_client(client)
+
+    def start(self):
+        return self.call(Trigger, 'start', Trigger.Request())
+
+    def close(self):
+        for spinner in self.spinners:
+            spinner.stop()
+        self.node.destroy_node()
+        self.client.destroy_node()
+
+
+@pytest.fixture(scope='module')
+def running(ros):
+    harness = Running()
+    yield harness
+    harness.close()
+
+
+# ---------------------------------------------------------------- texts of parameters
+
+LONG_TEXTS = [
+    ('frame_id', 'f' * 4_000_000, 'must be at most 255 characters'),
+    ('frame_id', 'f' * 256, 'must be at most 255 characters'),
+    ('frame_id', 'base\0link', 'must not contain NUL characters'),
+    ('mode', 'm' * 1_000_000, 'must be at most 32 characters'),
+    ('method', 's' * 1_000_000, 'must be at most 32 characters'),
+    ('profile', 'p' * 1_000_000, 'must be at most 32 characters'),
+    ('euler_seq', 'Z' * 1_000_000, 'must be at most 32 characters'),
+    ('record_dir', '/tmp/' + 'd' * 5000, 'must be a path of at most 4095 bytes'),
+    ('start', 'quaternion(0, 0, 0, 1)' + ' ' * 2000, 'at most 2000 characters: got 2022'),
+    ('waypoints', ['quaternion(0, 0, 0, 1)'] * 10_001, 'at most 10000 waypoints: got 10001'),
+    ('waypoints', ['rpy(0, 0, 0)', 'rpy(0, 0, ' + '1' * 3000 + ')'],
+     'waypoints[1]: orientation text must be at most 2000 characters: got 3011'),
+]
+
+
+@pytest.mark.parametrize('name, value, rule', LONG_TEXTS,
+                         ids=[f'{n}-{len(v)}' for n, v, _ in LONG_TEXTS])
+def test_long_texts_are_refused_at_run_time_and_the_node_runs_on(running, name, value, rule):
+    """A text parameter past its bound is refused in one short line; the run still starts."""
+    before = running.node.values()
+    result, = running.node.set_parameters([Parameter(name, value=value)])
+    assert not result.successful
+    reason = one_short_line(result.reason)
+    assert reason.startswith(name) and rule in reason, reason
+    if name not in ('start', 'waypoints') and len(value) > errors.SHOWN:
+        assert f'… ({len(value)} characters)' in reason, reason
+    assert running.node.values() == before
+    answer = running.start()
+    assert answer.success, answer.message
+
+
+def test_a_long_frame_id_through_the_parameter_service_is_refused(running):
+    """ros2 param set's way in (the node's set_parameters service) refuses it the same."""
+    request = SetParameters.Request(
+        parameters=[Parameter('frame_id', value='f' * 100_000).to_parameter_msg()])
+    result, = running.call(SetParameters, 'set_parameters', request).results
+    assert not result.successful
+    assert one_short_line(result.reason).startswith(
+        "frame_id: must be at most 255 characters: 'ffff")
+    assert running.node.get_parameter('frame_id').value == 'world'
+
+
+def test_a_frame_id_of_255_characters_streams(running):
+    """The bound is inclusive: a 255-character frame id is taken and runs."""
+    frame = 'f' * 255
+    assert all(r.successful for r in running.node.set_parameters(
+        [Parameter('frame_id', value=frame)]))
+    try:
+        answer = running.start()
+        assert answer.success, answer.message
+    finally:
+        running.node.set_parameters([Parameter('frame_id', value='world')])
+
+
+@pytest.mark.parametrize('name, value, said', [
+    ('frame_id', 'f' * 100_000, 'frame_id: must be at most 255 characters'),
+    ('mode', 'm' * 100_000, 'mode: must be at most 32 characters'),
+])
+def test_a_launch_with_a_long_text_is_one_line_and_exit_2(name, value, said):
+    """At launch the same bound: one line, exit 2, the value cut to its first characters."""
+    done = subprocess.run([NODE, '--ros-args', '-p', f'{name}:={value}'], capture_output=True,
+                          text=True, timeout=60, env=os.environ.copy())
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert 'Traceback' not in done.stderr + done.stdout
+    lines = [line for line in done.stderr.splitlines() if said in line]
+    assert len(lines) == 1, done.stderr[-2000:]
+    assert len(lines[0]) < SHORT + 60 and '(100000 characters)' in lines[0], lines[0]
+
+
+# ---------------------------------------------------------------- ~/plan and ~/start
+
+def test_plan_requests_with_long_frame_ids_or_a_bad_tolerance_are_refused(running):
+    """What a GetPlan request holds is bounded too: an empty Path and one logged line."""
+    cases = []
+    request = parameter_request()
+    request.goal.header.frame_id = 'g' * 100_000
+    cases.append((request, 'goal.header.frame_id: must be at most 255 characters'))
+    request = parameter_request()
+    request.start.header.frame_id = 's' * 256
+    cases.append((request, 'start.header.frame_id: must be at most 255 characters'))
+    for tolerance in (math.nan, -1.0, math.inf):
+        request = parameter_request()
+        request.tolerance = tolerance
+        cases.append((request, f'tolerance: must be a finite number >= 0 (a plan ends at its '
+                               f'goal exactly): {tolerance!r}'))
+    for request, said in cases:
+        answer = running.call(GetPlan, 'plan', request)
+        assert answer.plan.poses == []
+        line, = running.logged(said)
+        assert one_short_line(line).startswith('~/plan refused: '), line
+    good = running.call(GetPlan, 'plan', parameter_request())
+    assert len(good.plan.poses) == 6
+
+
+def test_plan_answers_at_most_its_bound_of_poses(running):
+    """A ~/plan answer is a Python message (~1.2 kB a pose): past 200,000 poses it is refused."""
+    assert running.node.set_parameters_atomically(
+        [Parameter('rate', value=10000.0), Parameter('duration', value=30.0)]).successful
+    try:
+        answer = running.call(GetPlan, 'plan', parameter_request())
+        assert answer.plan.poses == []
+        line, = running.logged('~/plan: answers at most 200000 poses')
+        assert one_short_line(line).endswith('30 s × 10000 Hz = 300001 samples'), line
+    finally:
+        running.node.set_parameters_atomically(
+            [Parameter('rate', value=100.0), Parameter('duration', value=0.05)])
+
+
+def test_start_answers_when_the_run_cannot_be_built(running, monkeypatch):
+    """Running out of memory building a run is ~/start's answer, not a silence."""
+    def no_memory(*args, **kwargs):
+        raise MemoryError()
+
+    monkeypatch.setattr(messages, 'stream', no_memory)
+    answer = running.start()
+    assert not answer.success
+    assert one_short_line(answer.message) == (
+        'not enough memory to build the run (see README Limits)')
+    monkeypatch.undo()
+    answer = running.start()
+    assert answer.success, answer.message
+
+
+def _limit_address_space(size):
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (size, size))
+    return limit
+
+
+def test_the_longest_run_streams_within_a_bounded_address_space(running):
+    """2,000,000 samples at 10 kHz start, stream and stop under MAX_RUN_ADDRESS_SPACE."""
+    process = subprocess.Popen(
+        [NODE, '--ros-args', '-p', 'rate:=10000.0', '-p', 'duration:=199.9999'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        preexec_fn=_limit_address_space(MAX_RUN_ADDRESS_SPACE))
+    log = []
+    reader = threading.Thread(target=lambda: log.extend(process.stderr), daemon=True)
+    reader.start()
+    try:
+        wait(lambda: any('ready' in line for line in log) or process.poll() is not None,
+             'the node to be ready', timeout=240.0)
+        assert process.poll() is None, ''.join(log)
+        answer = running.call(Trigger, 'start', Trigger.Request(), prefix='')
+        assert answer.success, answer.message
+        assert 'run 1 started: 2000000 samples at 10000 Hz over 200 s' in answer.message
+        time.sleep(1.0)
+        answer = running.call(Trigger, 'stop', Trigger.Request(), prefix='')
+        assert answer.success and answer.message.startswith('run 1 stopped after '), answer
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            status = process.wait(timeout=30)
+        finally:
+            if process.poll() is None:
+                process.kill()
+        reader.join(10)
+    text = ''.join(log)
+    assert status == 0, text
+    assert 'Traceback' not in text and 'MemoryError' not in text, text
+
+
+# ---------------------------------------------------------------- launch arguments
+
+def launch(*ros_args, timeout=20):
+    """Start the node under LAUNCH_ADDRESS_SPACE; return (status, stderr) once it exits."""
+    done = subprocess.run([NODE, '--ros-args', *ros_args], capture_output=True, text=True,
+                          timeout=timeout, env=os.environ.copy(),
+                          preexec_fn=_limit_address_space(LAUNCH_ADDRESS_SPACE))
+    assert 'Traceback' not in done.stderr + done.stdout, done.stderr[-3000:]
+    return done.returncode, done.stderr
+
+
+def deep(depth):
+    return '[' * depth + '1' + ']' * depth
+
+
+def test_unknown_ros_arguments_are_one_line_and_exit_2():
+    """An argument rcl does not know (its UnknownROSArgsError) is one line naming it."""
+    status, err = launch('--bogus')
+    assert status == 2
+    assert one_short_line(err) == (
+        "orient_traj_node: --ros-args: rcl does not know these arguments: ['--bogus']")
+
+
+def test_deep_yaml_is_one_line_and_exit_2(tmp_path):
+    """Nesting past 32 levels is refused on the event stream, before YAML builds it."""
+    status, err = launch('-p', f'waypoints:={deep(3000)}')
+    assert status == 2
+    assert 'waypoints: YAML nesting must be at most 32 levels' in one_short_line(err)
+    params_file = tmp_path / 'deep.yaml'
+    params_file.write_text('orient_traj:\n  ros__parameters:\n    waypoints: ' + deep(3000))
+    status, err = launch('--params-file', str(params_file))
+    assert status == 2
+    assert f'params file {params_file}, line 3: YAML nesting must be at most 32' in (
+        one_short_line(err))
+    params_file.write_text('orient_traj:\n  ros__parameters:\n    ' + '{a: ' * 3000 + '1'
+                           + '}' * 3000 + '\n')
+    status, err = launch('--params-file', str(params_file))
+    assert status == 2 and 'YAML nesting must be at most 32' in one_short_line(err)
+
+
+def test_many_yaml_values_are_one_line_and_exit_2(tmp_path):
+    """A params file of more values than any run needs is refused before YAML builds it."""
+    params_file = tmp_path / 'many.yaml'
+    params_file.write_text('orient_traj:\n  ros__parameters:\n    waypoints: ['
+                           + ', '.join(['a'] * 200_000) + ']\n')
+    status, err = launch('--params-file', str(params_file))
+    assert status == 2 and 'YAML must hold at most 100000 values' in one_short_line(err)
+
+
+def test_params_files_that_are_not_small_regular_files_are_refused(tmp_path):
+    """/dev/zero, a FIFO without a writer and a file past 4 MiB: one line, exit 2, at once."""
+    fifo = tmp_path / 'params.fifo'
+    os.mkfifo(fifo)
+    big = tmp_path / 'big.yaml'
+    big.write_text('# ' + 'x' * arguments.MAX_PARAMS_FILE + '\n')
+    regular = 'must be a regular file (not a device, FIFO, socket or directory)'
+    for path, said in (('/dev/zero', f'{regular}: a character device'),
+                       (str(fifo), f'{regular}: a FIFO'),
+                       (str(tmp_path), f'{regular}: a directory'),
+                       (str(big), f'must be at most {arguments.MAX_PARAMS_FILE} bytes')):
+        began = time.monotonic()
+        status, err = launch('--params-file', path)
+        assert status == 2 and time.monotonic() - began < 10
+        line = one_short_line(err)
+        assert line.startswith(f'orient_traj_node: params file {path}: ') and said in line, line
+
+
+# ---------------------------------------------------------------- a disk that fills up
+
+class _FillingDisk(io.FileIO):
+    """A file on a disk with room for `room` bytes: then ENOSPC, as a full disk does."""
+
+    room = 0
+
+    def write(self, data):
+        left = self.room - self.tell()
+        if left <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), self.name)
+        return super().write(bytes(data)[:left])
+
+
+def _filling_open(room):
+    def fake_open(file, mode='r', *args, **kwargs):
+        if mode != 'wb':
+            return open(file, mode, *args, **kwargs)
+        raw = _FillingDisk(file, 'wb')
+        raw.room = room
+        return raw if kwargs.get('buffering') == 0 else io.BufferedWriter(raw)
+    return fake_open
+
+
+@pytest.mark.parametrize('room', [20_000, 60_000, 150_000])
+def test_after_a_write_error_the_count_is_what_the_file_holds(tmp_path, monkeypatch, room):
+    """message_count is what reached the file (read back); lost_count the rest handed over."""
+    monkeypatch.setattr(writer_module, 'open', _filling_open(room), raising=False)
+    errors = []
+    writer = BagWriter(str(tmp_path / 'full'), on_error=errors.append, flush_interval=0.01)
+    writer.add_topic('/p', 'geometry_msgs/msg/PoseStamped', DEEP)
+    data = serialize_message(PoseStamped())
+    handed = 3000
+    for i in range(handed):
+        writer.write('/p', data, 10 ** 18 + i * 1_000_000)
+        if i % 100 == 99:
+            time.sleep(0.02)  # several flushes, as a stream at 1 kHz gives
+    writer.close()
+    assert len(errors) == 1 and 'No space left on device' in errors[0], errors
+    read = BagReader(str(tmp_path / 'full'))
+    assert writer.message_count == read.message_count
+    assert writer.message_count + writer.lost_count == handed
+    assert writer.lost_count > 0
+
+
+def test_the_node_reports_what_a_full_disk_kept(running, tmp_path, monkeypatch):
+    """The node's 'recorded N messages' is what the bag holds, and it says how many were lost."""
+    monkeypatch.setattr(writer_module, 'open', _filling_open(60_000), raising=False)
+    assert running.node.set_parameters_atomically(
+        [Parameter('record_dir', value=str(tmp_path)), Parameter('rate', value=1000.0),
+         Parameter('duration', value=1.0)]).successful
+    try:
+        answer = running.start()
+        assert answer.success, answer.message
+        line, = running.logged('recorded')
+    finally:
+        running.node.set_parameters_atomically(
+            [Parameter('record_dir', value=''), Parameter('rate', value=100.0),
+             Parameter('duration', value=0.05)])
+    bag, = [entry.path for entry in os.scandir(tmp_path)]
+    held = BagReader(bag).message_count
+    one_short_line(line.replace(bag, 'BAG'))
+    assert f'recorded {held} messages in {bag} (recording stopped at the error above; ' in line
+    lost = int(line.rsplit('; ', 1)[1].split()[0])
+    # 1001 samples on three topics, the path and the markers.
+    assert held + lost == 3 * 1001 + 2 and lost > 0, line

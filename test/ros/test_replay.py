@@ -26,6 +26,10 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 POSE, TWIST, PATH = '/orient_traj/pose', '/orient_traj/twist', '/orient_traj/path'
 SAMPLES = 301  # 0.3 s at 1 kHz
 SPAN = (SAMPLES - 1) / 1000
+# A publisher sees a new subscriber a moment before that subscriber knows the publisher; a
+# reader that does not know the writer yet drops what it sends. Tests that compare every
+# message received wait this long after the match (replay's --delay), as a user would.
+SETTLE = 0.3
 
 
 @pytest.fixture(scope='module')
@@ -111,7 +115,7 @@ def test_same_bytes_same_stamps_recorded_qos(bag, listen):
             infos = listener.node.get_publishers_info_by_topic(name)
             seen_qos[name] = [info.qos_profile for info in infos]
 
-    result = replay(path, wait=5, on_start=inspect)
+    result = replay(path, wait=5, delay=SETTLE, on_start=inspect)
     assert listener.wait_for(TWIST, SAMPLES)
     assert result.sent == result.scheduled == 2 * SAMPLES + 1 and result.acknowledged
     for name in (POSE, TWIST, PATH):
@@ -132,7 +136,8 @@ def test_topics_and_remap_choose_and_rename(bag, listen):
     listener = listen([('/elsewhere/pose', PoseStamped, QoSProfile(depth=1000)),
                        (POSE, PoseStamped, QoSProfile(depth=1000)),
                        (TWIST, TwistStamped, QoSProfile(depth=1000))])
-    result = replay(path, topics=[POSE], remap={POSE: '/elsewhere/pose'}, wait=5, rate=3.0)
+    result = replay(path, topics=[POSE], remap={POSE: '/elsewhere/pose'}, wait=5, rate=3.0,
+                    delay=SETTLE)
     assert result.topics == {POSE: '/elsewhere/pose'}
     assert listener.wait_for('/elsewhere/pose', SAMPLES)
     time.sleep(0.2)
@@ -159,7 +164,8 @@ def test_loop_starts_again_until_stopped(bag, listen):
     watcher = threading.Thread(
         target=lambda: listener.wait_for(TWIST, SAMPLES + 50, 10) and stop.set())
     watcher.start()
-    result = replay(path, topics=[TWIST], loop=True, stop=stop, wait=5, rate=2.0)
+    result = replay(path, topics=[TWIST], loop=True, stop=stop, wait=5, rate=2.0,
+                    delay=SETTLE)
     watcher.join()
     first = [data for data, _ in recorded[TWIST]]
     assert listener.received[TWIST][:SAMPLES + 50] == first + first[:50]
@@ -184,10 +190,10 @@ def test_start_offset_skips_and_delay_waits(bag, listen):
     path, recorded = bag
     listener = listen([(POSE, PoseStamped, QoSProfile(depth=1000))])
     begun = time.monotonic()
-    result = replay(path, topics=[POSE], start_offset=0.2, delay=0.3, wait=5)
+    result = replay(path, topics=[POSE], start_offset=0.2, delay=SETTLE, wait=5)
     expected = [data for data, t in recorded[POSE] if t >= T0 + 200_000_000]
     assert result.sent == len(expected) == 101
-    assert time.monotonic() - begun >= 0.3 + 0.1
+    assert time.monotonic() - begun >= SETTLE + 0.1
     assert listener.wait_for(POSE, len(expected))
     assert listener.received[POSE] == expected
 

@@ -12,16 +12,17 @@ from orient_traj.errors import fail, OrientationError
 from orient_traj.trajectory import METHODS, plan, sample_times
 
 METRIC_COLUMNS = ('method', 'path_angle', 'speed_spread', 'max_angular_velocity',
-                  'max_angular_acceleration', 'orthonormality_defect')
+                  'max_angular_acceleration', 'max_angular_jerk', 'orthonormality_defect')
 METRIC_UNITS = {'path_angle': 'rad', 'speed_spread': 'max/min of V over interior samples',
                 'max_angular_velocity': 'rad/s', 'max_angular_acceleration': 'rad/s²',
+                'max_angular_jerk': 'rad/s³',
                 'orthonormality_defect': '‖MᵀM − I‖ (Frobenius) of the raw lin_matrix M'}
 # compare plans and draws every method: the samples of each.
 MAX_COMPARE_SAMPLES = 100_000
 
 
 def metrics_row(method, trajectory):
-    """Return one row of the metrics table: ``method`` and the five metrics of ``trajectory``."""
+    """Return one row of the metrics table: ``method`` and the metrics of ``trajectory``."""
     return {'method': method,
             **{name: float(trajectory.metrics[name]) for name in METRIC_COLUMNS[1:]}}
 
@@ -64,7 +65,8 @@ def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
         As for :func:`orient_traj.plan`.
     output_dir : str
         Created if needed; receives ``compare.png`` (sphere traces and V side by side),
-        ``angular_rates.png`` (|ω| and |α| over time), ``metrics.md`` and ``metrics.csv``.
+        ``angular_rates.png`` (|ω|, |α| and |j| over time), ``metrics.md`` and
+        ``metrics.csv``.
     progress : callable, optional, keyword-only
         Called with a short line (``'planned lerp (3/5)'``) as the work goes on.
     **plan_kwargs
@@ -124,7 +126,8 @@ def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
     plot.compare_rates(names, [tr.t for tr in trajs], [tr.angular_velocity for tr in trajs],
                        files['angular_rates.png'],
                        angular_accelerations=[tr.angular_acceleration for tr in trajs],
-                       title=f'|ω| and |α| (parent frame, analytic)\n{case}')
+                       angular_jerks=[tr.angular_jerk for tr in trajs],
+                       title=f'|ω|, |α| and |j| (parent frame, analytic)\n{case}')
     units = '\n'.join(f'- `{name}`: {unit}' for name, unit in METRIC_UNITS.items())
     with open(files['metrics.md'], 'w', encoding='utf-8') as stream:
         stream.write(f'# orient-traj compare\n\n{case}\n\n{table}\n\nUnits:\n{units}\n')

@@ -1,53 +1,162 @@
 """
-Second-order jets: values with exact first and second derivatives, vectorised.
+Third-order jets: values with exact first, second and third derivatives, vectorised.
 
 The interpolation methods are written once on jets of the path parameter, so each gives
 its samples and their exact analytic derivatives together (no differencing of samples).
+
+A jet keeps its Taylor coefficients f, f′, f″/2, f‴/6 stacked on a leading axis of
+length 4: a product is then the truncated Cauchy product of the coefficients (no binomial
+weights), and a bilinear product other than ``*`` (the quaternion product) is the same
+Cauchy product with that product (:func:`bilinear`), done on whole arrays.
 """
 import numpy as np
 
+ORDERS = 4
+_FACTORIALS = (1.0, 1.0, 2.0, 6.0)
+
 
 class Jet:
-    """An array ``v`` with its derivatives ``d`` and ``dd`` with respect to one parameter."""
+    """
+    An array ``v`` with its derivatives ``d``, ``dd``, ``ddd`` with respect to one parameter.
 
-    __slots__ = ('v', 'd', 'dd')
+    Parameters
+    ----------
+    v : array_like
+        The value.
+    d, dd, ddd : array_like, optional
+        Its first, second and third derivatives, each of the shape of ``v`` (default zero).
 
-    def __init__(self, v, d=None, dd=None):
-        self.v = np.asarray(v, dtype=float)
-        self.d = np.zeros_like(self.v) if d is None else np.asarray(d, dtype=float)
-        self.dd = np.zeros_like(self.v) if dd is None else np.asarray(dd, dtype=float)
+    """
+
+    __slots__ = ('c',)
+    # numpy defers to the jet's operators (array * jet is a jet, not an array of objects).
+    __array_ufunc__ = None
+
+    def __init__(self, v, d=None, dd=None, ddd=None):
+        v = np.asarray(v, dtype=float)
+        self.c = np.empty((ORDERS,) + v.shape)
+        self.c[0] = v
+        for k, value in enumerate((d, dd, ddd), start=1):
+            if value is None:
+                self.c[k] = 0.0
+            else:
+                np.divide(value, _FACTORIALS[k], out=self.c[k])
+
+    @classmethod
+    def of(cls, coefficients):
+        """Wrap Taylor coefficients (4, ...) as a jet, without copying them."""
+        jet = cls.__new__(cls)
+        jet.c = coefficients
+        return jet
+
+    @property
+    def v(self):
+        """Return the value."""
+        return self.c[0]
+
+    @property
+    def d(self):
+        """Return the first derivative."""
+        return self.c[1]
+
+    @property
+    def dd(self):
+        """Return the second derivative."""
+        return 2.0 * self.c[2]
+
+    @property
+    def ddd(self):
+        """Return the third derivative."""
+        return 6.0 * self.c[3]
+
+    @property
+    def ndim(self):
+        """Count the axes of the value."""
+        return self.c.ndim - 1
 
     def __getitem__(self, key):
-        return Jet(self.v[key], self.d[key], self.dd[key])
+        return Jet.of(self.c[(slice(None),) + (key if isinstance(key, tuple) else (key,))])
 
     def __neg__(self):
-        return Jet(-self.v, -self.d, -self.dd)
+        return Jet.of(-self.c)
 
     def __add__(self, other):
-        other = lift(other)
-        return Jet(self.v + other.v, self.d + other.d, self.dd + other.dd)
+        if isinstance(other, Jet):
+            a, b = _aligned(self, other)
+            return Jet.of(a + b)
+        other = np.asarray(other, dtype=float)
+        c = _widened(self.c, other.ndim)
+        out = np.empty((ORDERS,) + np.broadcast_shapes(c.shape[1:], other.shape))
+        out[...] = c
+        out[0] += other
+        return Jet.of(out)
 
     __radd__ = __add__
 
     def __sub__(self, other):
-        return self + (-lift(other))
+        return self + (-other if isinstance(other, Jet) else -np.asarray(other, dtype=float))
 
     def __rsub__(self, other):
-        return lift(other) - self
+        return (-self) + other
 
     def __mul__(self, other):
-        o = lift(other)
-        return Jet(self.v * o.v, self.d * o.v + self.v * o.d,
-                   self.dd * o.v + 2 * self.d * o.d + self.v * o.dd)
+        if isinstance(other, Jet):
+            return bilinear(self, other, np.multiply)
+        other = np.asarray(other, dtype=float)
+        return Jet.of(_widened(self.c, other.ndim) * other)
 
     __rmul__ = __mul__
 
     def __truediv__(self, other):
-        return self * reciprocal(lift(other))
+        if isinstance(other, Jet):
+            return self * reciprocal(other)
+        return self * (1.0 / np.asarray(other, dtype=float))
 
-    def chain(self, f, df, ddf):
-        """``g(self)`` given g's value ``f``, first ``df`` and second ``ddf`` derivative."""
-        return Jet(f, df * self.d, ddf * self.d ** 2 + df * self.dd)
+    def chain(self, f, df, ddf, dddf):
+        """``g(self)`` given g's value ``f`` and derivatives ``df``, ``ddf``, ``dddf`` there."""
+        x1, x2, x3 = self.c[1], self.c[2], self.c[3]
+        out = np.empty_like(self.c)
+        out[0] = f
+        out[1] = df * x1
+        out[2] = df * x2 + 0.5 * ddf * x1 * x1
+        out[3] = df * x3 + ddf * x1 * x2 + (dddf / 6.0) * x1 * x1 * x1
+        return Jet.of(out)
+
+
+def _widened(c, ndim):
+    """Give coefficients ``c`` (4, ...) at least ``ndim`` value axes, new ones in front."""
+    extra = ndim - (c.ndim - 1)
+    return c.reshape(c.shape[:1] + (1,) * extra + c.shape[1:]) if extra > 0 else c
+
+
+def _aligned(a, b):
+    """Return the coefficients of jets ``a`` and ``b``, with as many value axes each."""
+    return _widened(a.c, b.ndim), _widened(b.c, a.ndim)
+
+
+def bilinear(a, b, product):
+    """
+    Apply a bilinear ``product`` (``np.multiply``, the quaternion product) to two jets.
+
+    Parameters
+    ----------
+    a, b : Jet
+        The factors (a constant times a jet is the jet's operator: ``jet * array``).
+    product : callable
+        ``product(x, y)`` of arrays, broadcasting like numpy.
+
+    Returns
+    -------
+    Jet
+        The product with its derivatives (Leibniz's rule).
+
+    """
+    x, y = _aligned(a, b)
+    out = product(x[0], y)
+    out[1:] += product(x[1], y[:3])
+    out[2:] += product(x[2], y[:2])
+    out[3:] += product(x[3], y[:1])
+    return Jet.of(out)
 
 
 def lift(x):
@@ -55,50 +164,52 @@ def lift(x):
     return x if isinstance(x, Jet) else Jet(x)
 
 
-def stack(jets, axis=-1):
-    """Stack jets along a new axis, like :func:`numpy.stack`."""
+def stack(jets):
+    """Stack jets (or constants) along a new last axis, as numpy's stack with axis -1."""
     jets = [lift(j) for j in jets]
-    return Jet(*(np.stack([getattr(j, a) for j in jets], axis=axis) for a in ('v', 'd', 'dd')))
+    ndim = max(j.ndim for j in jets)
+    coefficients = [_widened(j.c, ndim) for j in jets]
+    shape = np.broadcast_shapes(*(c.shape for c in coefficients))
+    return Jet.of(np.stack([np.broadcast_to(c, shape) for c in coefficients], axis=-1))
+
+
+def concatenate(jets):
+    """Join jets of as many value axes along their last axis, like ``np.concatenate``."""
+    return Jet.of(np.concatenate([j.c for j in jets], axis=-1))
 
 
 def reciprocal(x):
     """1 / x."""
     r = 1.0 / x.v
-    return x.chain(r, -r * r, 2 * r * r * r)
+    r2 = r * r
+    return x.chain(r, -r2, 2 * r2 * r, -6 * r2 * r2)
 
 
 def sin(x):
     """Take the sine of a jet."""
     s, c = np.sin(x.v), np.cos(x.v)
-    return x.chain(s, c, -s)
+    return x.chain(s, c, -s, -c)
 
 
 def cos(x):
     """Take the cosine of a jet."""
     s, c = np.sin(x.v), np.cos(x.v)
-    return x.chain(c, -s, -c)
+    return x.chain(c, -s, -c, s)
 
 
 def sqrt(x):
     """√x for x > 0."""
     r = np.sqrt(x.v)
-    return x.chain(r, 0.5 / r, -0.25 / (r * x.v))
-
-
-def arctan2(y, x):
-    """atan2(y, x), with both arguments jets."""
-    r2 = x.v ** 2 + y.v ** 2
-    v = np.arctan2(y.v, x.v)
-    # First derivative of atan2: (x dy − y dx) / r²; the second by differentiating that.
-    num_d = x.v * y.d - y.v * x.d
-    d = num_d / r2
-    num_dd = x.v * y.dd - y.v * x.dd
-    dr2 = 2 * (x.v * x.d + y.v * y.d)
-    dd = num_dd / r2 - num_d * dr2 / r2 ** 2
-    return Jet(v, d, dd)
+    dr = 0.5 / r
+    return x.chain(r, dr, -0.5 * dr / x.v, 0.75 * dr / (x.v * x.v))
 
 
 def dot(a, b):
-    """Sum over the last axis of ``a * b``."""
-    p = lift(a) * lift(b)
-    return Jet(p.v.sum(-1), p.d.sum(-1), p.dd.sum(-1))
+    """Sum over the last axis of ``a * b`` for jets, one Cauchy term at a time."""
+    x, y = _aligned(a, b)
+    shape = np.broadcast_shapes(x.shape[1:-1], y.shape[1:-1])
+    out = np.zeros((ORDERS,) + shape)
+    for n in range(ORDERS):
+        for k in range(n + 1):
+            out[n] += np.einsum('...i,...i->...', x[k], y[n - k])
+    return Jet.of(out)

@@ -87,7 +87,8 @@ def _plain_legend(legend):
     return legend
 
 
-def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed):
+def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed,
+                 angular_jerk=None):
     """
     Check what the figures of one trajectory draw, before any is drawn.
 
@@ -101,6 +102,8 @@ def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed):
         ω (rad/s) and α (rad/s²).
     speed : array_like, shape (N,)
         V per sample.
+    angular_jerk : array_like, shape (N, 3), optional
+        j (rad/s³), where it is drawn.
 
     Raises
     ------
@@ -112,10 +115,12 @@ def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed):
               _array('angular_velocity', angular_velocity, 3),
               _array('angular_acceleration', angular_acceleration, 3),
               _array('speed', speed, 0)]
+    if angular_jerk is not None:
+        arrays.append(_array('angular_jerk', angular_jerk, 3))
     lengths = [len(a) for a in arrays]
     if len(set(lengths)) > 1:
-        fail('check_arrays', 't, quaternions, angular_velocity, angular_acceleration and '
-             'speed must have as many rows', ', '.join(map(str, lengths)))
+        fail('check_arrays', 't, quaternions, angular_velocity, angular_acceleration, speed '
+             '(and angular_jerk) must have as many rows', ', '.join(map(str, lengths)))
 
 
 def _save(fig, path):
@@ -254,9 +259,10 @@ def _speed_axes(ax, v, top=None):
 
 
 def angular_rates(t, angular_velocity, angular_acceleration, path, *,
-                  title='Angular velocity and acceleration', alpha_note=None):
+                  title='Angular velocity and acceleration', alpha_note=None,
+                  angular_jerk=None):
     """
-    Plot the components and norms of ω and α over time (parent frame).
+    Plot the components and norms of ω and α (and j if given) over time (parent frame).
 
     Parameters
     ----------
@@ -272,6 +278,8 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
         The figure's title.
     alpha_note : str, optional, keyword-only
         How α was obtained when it is not the planner's analytic value (shown on its panel).
+    angular_jerk : array_like, shape (N, 3), optional, keyword-only
+        j = dα/dt, rad/s³; adds a third panel.
 
     Returns
     -------
@@ -280,15 +288,17 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
 
     """
     t = _array('t', t, 0)
-    omega = _array('angular_velocity', angular_velocity, 3)
-    alpha = _array('angular_acceleration', angular_acceleration, 3)
-    if not len(t) == len(omega) == len(alpha):
-        fail('angular_rates', 't, angular_velocity and angular_acceleration must have as many '
-             'rows', f'{len(t)}, {len(omega)}, {len(alpha)}')
-    fig = _figure(9, 6.5)
-    top, bottom = fig.subplots(2, 1, sharex=True)
-    for ax, values, symbol, unit in ((top, omega, 'ω', 'rad/s'),
-                                     (bottom, alpha, 'α', 'rad/s²')):
+    panels = [(_array('angular_velocity', angular_velocity, 3), 'ω', 'rad/s'),
+              (_array('angular_acceleration', angular_acceleration, 3), 'α', 'rad/s²')]
+    if angular_jerk is not None:
+        panels.append((_array('angular_jerk', angular_jerk, 3), 'j', 'rad/s³'))
+    if any(len(values) != len(t) for values, _, _ in panels):
+        fail('angular_rates', 't, angular_velocity and angular_acceleration (and '
+             'angular_jerk) must have as many rows',
+             ', '.join(str(len(a)) for a in [t] + [values for values, _, _ in panels]))
+    fig = _figure(9, 6.5 if len(panels) == 2 else 9.0)
+    axes = fig.subplots(len(panels), 1, sharex=True)
+    for ax, (values, symbol, unit) in zip(axes, panels):
         for k, (color, name) in enumerate(zip(AXIS_COLORS, AXIS_NAMES)):
             ax.plot(t, values[:, k], color=color, linestyle=AXIS_STYLES[k], linewidth=1.4,
                     label=f'{symbol}{name}')
@@ -297,9 +307,11 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
         ax.set_ylabel(f'{symbol} ({unit})')
         ax.grid(True, alpha=0.3)
         ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
-    _title(top, 'ω, parent frame')
-    _title(bottom, _wrap('α, parent frame' + (f' — {alpha_note}' if alpha_note else ''), 9))
-    bottom.set_xlabel('t (s)')
+    _title(axes[0], 'ω, parent frame')
+    _title(axes[1], _wrap('α, parent frame' + (f' — {alpha_note}' if alpha_note else ''), 9))
+    if len(panels) == 3:
+        _title(axes[2], 'j = dα/dt, parent frame')
+    axes[-1].set_xlabel('t (s)')
     _title(fig, _wrap(title, 9))
     return _save(fig, path)
 
@@ -408,9 +420,9 @@ def compare_traces(names, quaternions, speeds, path, *, title='Methods compared'
 
 
 def compare_rates(names, times, angular_velocities, path, *, angular_accelerations=None,
-                  title='Angular velocity norms'):
+                  angular_jerks=None, title='Angular velocity norms'):
     """
-    Plot |ω| (and |α| if given) of several trajectories over time, one curve each.
+    Plot |ω| (and |α|, |j| if given) of several trajectories over time, one curve each.
 
     Parameters
     ----------
@@ -423,7 +435,9 @@ def compare_rates(names, times, angular_velocities, path, *, angular_acceleratio
     path : str
         The PNG file to write.
     angular_accelerations : sequence of array_like, each shape (N_j, 3), keyword-only
-        α, rad/s²; adds a second panel.
+        α, rad/s²; adds a panel.
+    angular_jerks : sequence of array_like, each shape (N_j, 3), keyword-only
+        j, rad/s³; adds a panel (the last).
     title : str, keyword-only
         The figure's title.
 
@@ -437,9 +451,11 @@ def compare_rates(names, times, angular_velocities, path, *, angular_acceleratio
     panels = [('ω', 'rad/s', angular_velocities)]
     if angular_accelerations is not None:
         panels.append(('α', 'rad/s²', angular_accelerations))
+    if angular_jerks is not None:
+        panels.append(('j', 'rad/s³', angular_jerks))
     if not names or any(len(values) != len(names) for _, _, values in panels) \
             or len(times) != len(names):
-        fail('compare_rates', 'needs one time, ω (and α) array per name',
+        fail('compare_rates', 'needs one time, ω (and α, j) array per name',
              f'{len(names)} names, {len(times)} time arrays')
     fig = _figure(9, 3.4 * len(panels) + 0.6)
     axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
@@ -473,7 +489,8 @@ def plot_series(series, output_dir):
     Returns
     -------
     list of str
-        The PNG paths: sphere trace, speed V, ω and α, moving frame.
+        The PNG paths: sphere trace, speed V, ω and α (and j when the series carries it),
+        moving frame.
 
     Raises
     ------
@@ -484,15 +501,17 @@ def plot_series(series, output_dir):
     """
     # Every array checked before the first figure: a bad one leaves no figures behind.
     check_arrays(series.t, series.quaternions, series.angular_velocity,
-                 series.angular_acceleration, series.speed)
+                 series.angular_acceleration, series.speed, series.angular_jerk)
     require_matplotlib()
     os.makedirs(output_dir, exist_ok=True)
     paths = [os.path.join(output_dir, name) for name in PLOT_FILES]
     label = series.label
     sphere_trace(series.quaternions, paths[0], title=f'Unit-sphere trace: {label}')
     speed_profile(series.speed, paths[1], title=f'Speed V per sample: {label}')
+    rates = 'Angular velocity, acceleration and jerk' if series.angular_jerk is not None else \
+        'Angular velocity and acceleration'
     angular_rates(series.t, series.angular_velocity, series.angular_acceleration, paths[2],
-                  title=f'Angular velocity and acceleration: {label}',
-                  alpha_note=series.alpha_note)
+                  title=f'{rates}: {label}', alpha_note=series.alpha_note,
+                  angular_jerk=series.angular_jerk)
     moving_frame(series.t, series.quaternions, paths[3], title=f'Moving frame: {label}')
     return paths

@@ -26,7 +26,7 @@ from orient_traj.trajectory import chordal_speed, CSV_COLUMNS, METHODS
 
 DIFFERENCED_ALPHA = 'α by differencing ω over t (numpy.gradient), not analytic'
 # What plot reads before it parses: a plan file's bytes (a `plan` csv of about 350,000 samples,
-# a json of about 240,000; parsing takes about ten times the file in memory), the nesting of a
+# a json of about 200,000; parsing takes about ten times the file in memory), the nesting of a
 # plan json (its own is 3 deep), the characters of one number or csv value (a plan writes at
 # most 24), and the samples drawn from a bag.
 MAX_PLAN_BYTES = 64 * 1024 * 1024
@@ -49,9 +49,12 @@ _CSV_VALUE_BYTE[list(b',\r\n')] = False
 _CHUNK = 1 << 20
 
 #: What ``plot`` draws: arrays as :class:`~orient_traj.trajectory.Trajectory` names them,
-#: a label for the titles and how α was obtained (None: analytic).
+#: a label for the titles, how α was obtained (None: analytic) and the analytic jerk where
+#: the source carries it (a plan json; None otherwise: it is not differenced).
 Series = collections.namedtuple(
-    'Series', 't quaternions angular_velocity angular_acceleration speed label alpha_note')
+    'Series',
+    't quaternions angular_velocity angular_acceleration speed label alpha_note angular_jerk',
+    defaults=(None,))
 
 
 def _bad(source, rule):
@@ -85,13 +88,14 @@ def _finite_derived(source, name, values, how):
     return values
 
 
-def _check_series(source, t, quaternions, omega, alpha, speed):
+def _check_series(source, t, quaternions, omega, alpha, speed, jerk=None):
     """Validate loaded arrays (shapes, finiteness, times, unit quaternions); return them."""
     n = len(t)
     if n < 2:
         _bad(source, f'needs at least 2 samples, got {n}')
     for name, array, width in (('quaternions', quaternions, 4), ('angular_velocity', omega, 3),
-                               ('angular_acceleration', alpha, 3), ('speed', speed, None)):
+                               ('angular_acceleration', alpha, 3), ('speed', speed, None),
+                               ('angular_jerk', jerk, 3)):
         if array is None:
             continue
         expected = (n,) if width is None else (n, width)
@@ -208,7 +212,8 @@ def _load_json(source, text):
     if missing:
         _bad(source, f'not a plan json: missing {", ".join(missing)}')
     arrays = {}
-    for key in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'speed'):
+    for key in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'speed',
+                'angular_jerk'):
         if key not in record:
             continue
         try:
@@ -219,8 +224,9 @@ def _load_json(source, text):
     if t.ndim != 1:
         _bad(source, f't must be a list of numbers, got shape {t.shape}')
     alpha = arrays.get('angular_acceleration')
+    jerk = arrays.get('angular_jerk')
     q = _check_series(source, t, arrays['quaternions'], arrays['angular_velocity'], alpha,
-                      arrays['speed'])
+                      arrays['speed'], jerk)
     note = None
     if alpha is None:
         alpha = _finite_derived(source, 'angular_acceleration',
@@ -228,7 +234,8 @@ def _load_json(source, text):
                                 'differencing angular_velocity over t')
         note = DIFFERENCED_ALPHA
     return Series(t, q, arrays['angular_velocity'], alpha, arrays['speed'],
-                  _label(record) or f'plan json {shown_name(os.path.basename(source))}', note)
+                  _label(record) or f'plan json {shown_name(os.path.basename(source))}', note,
+                  jerk)
 
 
 def _label(record):
@@ -276,6 +283,9 @@ def _load_bag(source):
     try:
         for message, ns, values in stamped_values(recorded, twist):
             if message.topic == twist:
+                if len(omega_at) == MAX_PLOT_SAMPLES and ns not in omega_at:
+                    _bad(source, f'{shown_name(twist)}: plot draws at most '
+                         f'{MAX_PLOT_SAMPLES} samples, the bag has more')
                 omega_at[ns] = values
             else:
                 if len(stamps) == MAX_PLOT_SAMPLES:
@@ -342,8 +352,9 @@ def load_series(source):
     Returns
     -------
     Series
-        t (s), quaternions (x, y, z, w), ω (rad/s), α (rad/s²), V, a label, and a note
-        saying how α was obtained if it was not analytic.
+        t (s), quaternions (x, y, z, w), ω (rad/s), α (rad/s²), V, a label, a note
+        saying how α was obtained if it was not analytic, and j (rad/s³) if the source
+        carries it (a plan json), else None.
 
     Raises
     ------

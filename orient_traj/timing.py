@@ -1,4 +1,4 @@
-"""Time-scaling profiles of the path parameter: s(t), ds/dt and d²s/dt² on [0, T]."""
+"""Time-scaling profiles of the path parameter: s(t) and its first three derivatives on [0, T]."""
 import numpy as np
 
 from orient_traj.errors import fail, shown
@@ -52,7 +52,7 @@ def accel_time(duration, velocity=None, acceleration=None):
 
 def path_parameter(t, duration, profile='linear', ta=None):
     """
-    s, ds/dt and d²s/dt² at times ``t`` for a profile over ``duration``.
+    s, ds/dt, d²s/dt² and d³s/dt³ at times ``t`` for a profile over ``duration``.
 
     Parameters
     ----------
@@ -69,19 +69,23 @@ def path_parameter(t, duration, profile='linear', ta=None):
 
     Returns
     -------
-    s, ds, dds : ndarray, shape (N,)
+    s, ds, dds, ddds : ndarray, shape (N,)
+        Each derivative is the one within [0, T] (one-sided at 0 and T); where d²s/dt²
+        jumps (the phase switches of ``trapezoidal``), the one of the phase the sample is
+        given to: a sample exactly at t_a or at T − t_a is in the cruise.
 
     """
     tau = np.clip(np.asarray(t, dtype=float) / duration, 0.0, 1.0)
     if profile == 'linear':
-        return tau, np.full_like(tau, 1 / duration), np.zeros_like(tau)
+        return tau, np.full_like(tau, 1 / duration), np.zeros_like(tau), np.zeros_like(tau)
     if profile == 'cubic':
         return (tau * tau * (3 - 2 * tau), 6 * tau * (1 - tau) / duration,
-                (6 - 12 * tau) / duration ** 2)
+                (6 - 12 * tau) / duration ** 2, np.full_like(tau, -12 / duration ** 3))
     if profile == 'quintic':
         return (tau ** 3 * (10 - 15 * tau + 6 * tau * tau),
                 30 * tau * tau * (1 - tau) ** 2 / duration,
-                60 * tau * (1 - tau) * (1 - 2 * tau) / duration ** 2)
+                60 * tau * (1 - tau) * (1 - 2 * tau) / duration ** 2,
+                60 * (1 - 6 * tau + 6 * tau * tau) / duration ** 3)
     check_profile(profile)
     ta = duration / 3 if ta is None else ta
     v = 1 / (duration - ta)
@@ -94,4 +98,4 @@ def path_parameter(t, duration, profile='linear', ta=None):
     ds = np.where(rising, a * t, np.where(falling, a * rest, v))
     dds = np.where(rising, a, np.where(falling, -a, 0.0))
     s[-1:] = np.where(tau[-1:] == 1, 1.0, s[-1:])
-    return s, ds, dds
+    return s, ds, dds, np.zeros_like(tau)

@@ -1,4 +1,4 @@
-"""Planning: from start, waypoints and goal to a sampled :class:`Trajectory` with ω, α, V."""
+"""Planning: from start, waypoints and goal to a sampled :class:`Trajectory` with ω, α, j, V."""
 from dataclasses import dataclass, field
 import io
 import json
@@ -42,8 +42,14 @@ class Trajectory:
         Sample times, s, from 0 to ``duration``.
     quaternions : ndarray, shape (N, 4)
         Unit, sign-continuous; the first is the start, the last the goal.
-    angular_velocity, angular_acceleration : ndarray, shape (N, 3)
-        ω (rad/s) and α (rad/s²) in the parent frame, from the method's analytic derivative.
+    angular_velocity, angular_acceleration, angular_jerk : ndarray, shape (N, 3)
+        ω (rad/s), α = dω/dt (rad/s²) and j = dα/dt (rad/s³) in the parent frame, from the
+        method's analytic derivatives. Where α jumps by design (the phase switches of
+        ``trapezoidal``, the joins of segments; the start and stop from and to rest, outside
+        [0, T], of ``linear`` (a jump of ω) and ``cubic``), a sample's j is the one-sided
+        derivative on the side its α belongs to: the phase a switch sample is given to
+        (the cruise, :func:`~orient_traj.timing.path_parameter`), the segment that begins
+        at a waypoint, the motion itself at the first and last samples. Never infinite.
     speed : ndarray, shape (N,)
         The paper's V: mean chordal distance of each sample to its neighbours.
     positions : ndarray, shape (N, 3)
@@ -54,7 +60,8 @@ class Trajectory:
         ``lin_matrix`` only: ‖MᵀM − I‖ and det(M) of the raw interpolated matrix.
     metrics : dict
         ``path_angle`` (rad travelled), ``direct_angle`` (start to goal, rad),
-        ``max_angular_velocity``, ``max_angular_acceleration``, ``speed_spread``
+        ``max_angular_velocity``, ``max_angular_acceleration``, ``max_angular_jerk`` (the
+        largest ‖ω‖, ‖α‖, ‖j‖ over the samples), ``speed_spread``
         (max/min of V over interior samples), ``orthonormality_defect`` (max of
         ``matrix_defect``; 0 for the other methods).
 
@@ -64,6 +71,7 @@ class Trajectory:
     quaternions: np.ndarray
     angular_velocity: np.ndarray
     angular_acceleration: np.ndarray
+    angular_jerk: np.ndarray
     speed: np.ndarray
     positions: np.ndarray
     keys: np.ndarray
@@ -106,6 +114,7 @@ class Trajectory:
             't': _list(self.t), 'quaternions': _list(self.quaternions),
             'angular_velocity': _list(self.angular_velocity),
             'angular_acceleration': _list(self.angular_acceleration),
+            'angular_jerk': _list(self.angular_jerk),
             'speed': _list(self.speed), 'positions': _list(self.positions),
         }
 
@@ -340,22 +349,22 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
                  'limits too low to turn the path in the duration',
                  f'{reach:.4g} rad in {span:.4g} s with max_velocity={v_max}, '
                  f'max_acceleration={a_max}')
-    s, ds, dds = path_parameter(t, span, profile, ta)
+    s, ds, dds, ddds = path_parameter(t, span, profile, ta)
     seg, local = interpolate.segments(segments, s)
-    h = Jet(local, ds * segments, dds * segments)
+    h = Jet(local, ds * segments, dds * segments, ddds * segments)
 
     seq = defect = det = None
     if method == 'lin_matrix':
-        q, omega, alpha, defect, det = interpolate.lin_matrix(quats, seg, h)
+        q, omega, alpha, jerk, defect, det = interpolate.lin_matrix(quats, seg, h)
     elif method == 'slerp':
-        q, omega, alpha = interpolate.slerp_kinematics(quats, seg, h)
+        q, omega, alpha, jerk = interpolate.slerp_kinematics(quats, seg, h)
     else:
         if method == 'lin_euler':
             seq = _euler_sequence(keys, euler_seq)
             qj = interpolate.lin_euler(_euler_keys(keys, seq), seq, seg, h)
         else:
             qj = getattr(interpolate, method)(quats, seg, h)
-        q, omega, alpha = interpolate.kinematics(qj)
+        q, omega, alpha, jerk = interpolate.kinematics(qj)
     q /= _norms(q)[:, None]
 
     pos = np.array([k.position for k in keys])
@@ -369,12 +378,14 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     speed = chordal_speed(q, chords)
     w_norm = _norms(omega)
     a_norm = _norms(alpha)
+    j_norm = _norms(jerk)
     metrics = {
         # Unit quaternions θ apart (as rotations) are 2·sin(θ/4) apart as 4-vectors.
         'path_angle': float(4 * np.arcsin(np.minimum(chords / 2, 1.0)).sum()),
         'direct_angle': float(_segment_angles(quats[[0, -1]])[0]),
         'max_angular_velocity': float(w_norm.max()),
         'max_angular_acceleration': float(a_norm.max()),
+        'max_angular_jerk': float(j_norm.max()),
         'speed_spread': _spread(speed),
         'orthonormality_defect': float(defect.max()) if defect is not None else 0.0,
     }
@@ -382,8 +393,8 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     _check_limit('max_acceleration', a_max, metrics['max_angular_acceleration'], 'rad/s²',
                  profile)
     return Trajectory(t=t, quaternions=q, angular_velocity=omega, angular_acceleration=alpha,
-                      speed=speed, positions=positions, keys=quats, method=method,
-                      profile=profile, duration=span, rate=rate, euler_seq=seq,
+                      angular_jerk=jerk, speed=speed, positions=positions, keys=quats,
+                      method=method, profile=profile, duration=span, rate=rate, euler_seq=seq,
                       matrix_defect=defect, matrix_det=det, metrics=metrics)
 
 

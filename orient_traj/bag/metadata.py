@@ -13,7 +13,6 @@ only, and the values the reader and ``info --reindex`` use checked; a file that 
 
 """
 import contextlib
-import json
 import os
 import re
 import tempfile
@@ -40,6 +39,30 @@ FileEntry = tuple[str, int | None, int | None, int]
 _PLAIN = re.compile(r'[A-Za-z_/][A-Za-z0-9_./-]*\Z')
 _SPECIAL = frozenset(('y', 'n', 'yes', 'no', 'true', 'false', 'on', 'off', 'null', 'nan',
                       'inf'))
+# Inside double quotes YAML takes printable characters as they are, except these: the line
+# breaks of YAML 1.1 (U+0085, U+2028, U+2029), the quote, the backslash and a byte order mark.
+_RAW = re.compile('[\x20-\x7e\xa0-\ud7ff\ue000-\ufefe\uff00-\ufffd\U00010000-\U0010ffff]')
+_ESCAPES = {'\0': '\\0', '\a': '\\a', '\b': '\\b', '\t': '\\t', '\n': '\\n', '\v': '\\v',
+            '\f': '\\f', '\r': '\\r', '\x1b': '\\e', '"': '\\"', '\\': '\\\\', '\x85': '\\N',
+            '\u2028': '\\L', '\u2029': '\\P'}
+# YAML reads a key written on its line (``key: value``) up to this many characters long;
+# a longer one is written as an explicit key (``? key`` then ``: value``).
+_LONGEST_KEY = 1000
+
+
+def _escape(char: str) -> str:
+    if char in _ESCAPES:
+        return _ESCAPES[char]
+    if _RAW.match(char):
+        return char
+    code = ord(char)
+    return (f'\\x{code:02x}' if code < 0x100 else f'\\u{code:04x}' if code < 0x10000
+            else f'\\U{code:08x}')
+
+
+def _quoted(text: str) -> str:
+    """Return `text` double-quoted with escapes: YAML reads back exactly `text`."""
+    return '"' + ''.join(_escape(char) for char in text) + '"'
 
 
 def _scalar(value: object) -> str:
@@ -49,27 +72,33 @@ def _scalar(value: object) -> str:
         return 'true' if value else 'false'
     if isinstance(value, int):
         return str(value)
+    if isinstance(value, (dict, list)) and not value:
+        return '{}' if isinstance(value, dict) else '[]'
     text = str(value)
     if _PLAIN.match(text) and text.lower() not in _SPECIAL:
         return text
-    return json.dumps(text, ensure_ascii=False)
+    return _quoted(text)
 
 
 def _emit(value: dict[str, Any] | list[Any], indent: int, lines: list[str]) -> None:
     pad = ' ' * indent
     if isinstance(value, dict):
         for key, item in value.items():
+            name = _scalar(key)
+            if len(name) > _LONGEST_KEY:
+                lines.append(f'{pad}? {name}')
+                name = ''
             if isinstance(item, (dict, list)) and item:
-                lines.append(f'{pad}{key}:')
+                lines.append(f'{pad}{name}:')
                 _emit(item, indent + 2, lines)
             elif isinstance(item, list):
-                lines.append(f'{pad}{key}:')
+                lines.append(f'{pad}{name}:')
                 lines.append(f'{pad}  []')
             else:
-                lines.append(f'{pad}{key}: {_scalar(item)}')
+                lines.append(f'{pad}{name}: {_scalar(item)}')
         return
     for item in value:
-        if isinstance(item, dict) and item:
+        if isinstance(item, (dict, list)) and item:
             sub: list[str] = []
             _emit(item, indent + 2, sub)
             lines.append(f'{pad}- {sub[0][indent + 2:]}')
@@ -83,7 +112,9 @@ def dump_yaml(value: dict[str, Any] | list[Any]) -> str:
     Write a dict or list as yaml-cpp's emitter does for rosbag2 metadata.
 
     Block style, two spaces per level, sequences indented under their key, ``~`` for
-    null, ``""`` for an empty string and no newline at the end.
+    null, ``""`` for an empty string and no newline at the end.  A string (key or value)
+    that is not plain-safe is double-quoted with escapes, so that YAML reads back the same
+    string whatever it holds (line breaks, control characters, ``: `` or ``#``).
 
     Parameters
     ----------

@@ -16,7 +16,10 @@ depth (:mod:`orient_traj.bag.safe_yaml`); every record must fit in its file and 
 chunk in its record; a chunk's declared uncompressed size is checked against
 :data:`MAX_CHUNK_BYTES` and :data:`MAX_CHUNK_RATIO` before it is inflated, and inflating
 stops at that size.  Messages are read one chunk at a time, in log-time order, never all at
-once.
+once: the messages held at once count their bytes plus :data:`MESSAGE_OVERHEAD` each against
+:data:`MAX_LOADED_BYTES`, and a chunk must hold its messages within the times its chunk index
+gives.  The schema and channel records kept are bounded one by one
+(:data:`MAX_DEFINITION_BYTES`) and together (:data:`MAX_DEFINITIONS_BYTES`).
 
 """
 import collections
@@ -41,7 +44,7 @@ from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.metadata import (MAX_METADATA_YAML_BYTES, METADATA_FILE,
                                       parse_metadata_yaml)
-from orient_traj.errors import printable
+from orient_traj.errors import printable, shown as shown_value
 import yaml
 import zstandard
 
@@ -54,6 +57,15 @@ MAX_CHUNK_RATIO = 1000
 MIN_CHUNK_LIMIT = 2 ** 20
 #: The most message bytes held at once: chunks that overlap in time are read together.
 MAX_LOADED_BYTES = 2 ** 30
+#: What one message held costs beyond its bytes (its record object and queue entry, about
+#: 400 bytes), so that a chunk of millions of empty messages counts as what it takes.
+MESSAGE_OVERHEAD = 512
+#: The longest schema or channel record kept, in bytes (a ROS 2 message definition with all
+#: its dependencies is tens of kilobytes).
+MAX_DEFINITION_BYTES = 4 * 2 ** 20
+#: The most bytes of schema and channel records kept for a bag, each counted with
+#: :data:`MESSAGE_OVERHEAD`.
+MAX_DEFINITIONS_BYTES = 64 * 2 ** 20
 #: The longest ``offered_qos_profiles`` YAML of a channel, in characters.
 MAX_QOS_CHARS = 2 ** 20
 
@@ -137,7 +149,7 @@ def _parse_qos(path, channel):
     text = channel.metadata.get('offered_qos_profiles', '')
     if not text:
         return []
-    name = f'{path}: channel {channel.topic!r}: offered_qos_profiles'
+    name = f'{path}: channel {shown_value(channel.topic)}: offered_qos_profiles'
     try:
         profiles = safe_yaml.load(text, name, MAX_QOS_CHARS)
     except yaml.YAMLError:
@@ -298,6 +310,19 @@ def _heads(stream, start, end):
         offset += _HEAD.size + length
 
 
+def _views(view):
+    """Yield the offset, opcode and length of each record of the chunk data `view`."""
+    offset = 0
+    while offset < len(view):
+        if len(view) - offset < _HEAD.size:
+            raise _Cut
+        opcode, length = _HEAD.unpack_from(view, offset)
+        if length > len(view) - offset - _HEAD.size:
+            raise _Cut
+        yield offset, opcode, length
+        offset += _HEAD.size + length
+
+
 def _parse(opcode, body):
     """Parse a record body with mcap's record classes; a garbled one raises `_Garbled`."""
     stream = ReadDataStream(io.BytesIO(body))
@@ -318,26 +343,39 @@ def _inflate(compression, data, size):
     """Decompress `data` to `size` bytes at most; return None if it is not exactly that."""
     try:
         if compression == 'zstd':
-            out = bytearray()
-            with zstandard.ZstdDecompressor().stream_reader(data) as reader:
-                while len(out) <= size:
-                    part = reader.read(size + 1 - len(out))
+            # Inflated in place, one byte past `size` to see a lie: never a second copy.
+            out = bytearray(size + 1)
+            filled = 0
+            with memoryview(out) as view, \
+                    zstandard.ZstdDecompressor().stream_reader(data) as reader:
+                while filled <= size:
+                    part = reader.readinto(view[filled:])
                     if not part:
                         break
-                    out += part
+                    filled += part
+            del out[filled:]
         else:
             out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
     except (zstandard.ZstdError, RuntimeError, ValueError, EOFError):
         return None
-    return bytes(out) if len(out) == size else None
+    return out if len(out) == size else None
+
+
+class _Kept:
+    """The bytes of the schema and channel records kept by the files of one bag."""
+
+    def __init__(self):
+        self.total = 0
 
 
 class _File:
     """One MCAP file: its channels, schemas, metadata records and where its messages are."""
 
-    def __init__(self, path, real=None):
+    def __init__(self, path, real=None, kept=None):
         self.path = path
         self._real = real or path
+        self._kept = kept or _Kept()
+        self._sizes: dict[tuple[int, int], int] = {}
         self._label = printable(path)
         self.truncated = False
         self.header = None
@@ -356,6 +394,8 @@ class _File:
                            f'complete ({self.size} bytes)')
 
     def _clear(self):
+        self._kept.total -= sum(self._sizes.values())
+        self._sizes = {}
         self.schemas = {}
         self.channels = {}
         self.metadata = {}
@@ -366,6 +406,12 @@ class _File:
 
     def _corrupt(self, offset, why):
         return BagError(f'{self._label}: corrupt MCAP record at byte {offset}: {why}')
+
+    def _overloaded(self, offset):
+        return BagError(
+            f'{self._label}: chunk at byte {offset}: chunks overlapping in time must hold at '
+            f'most {MAX_LOADED_BYTES} bytes of messages at once (each message counted with '
+            f'{MESSAGE_OVERHEAD} more), got more')
 
     def _record_at(self, stream, offset, opcode, end):
         """Read and parse the one record of `opcode` at `offset`, which must end by `end`."""
@@ -392,11 +438,10 @@ class _File:
                 if opcode not in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.STATISTICS,
                                   Opcode.CHUNK_INDEX, Opcode.METADATA_INDEX):
                     continue
+                self._check_definition(offset, opcode, length)
                 record = _parse(opcode, _read(stream, length))
-                if opcode == Opcode.SCHEMA:
-                    self.schemas[record.id] = record
-                elif opcode == Opcode.CHANNEL:
-                    self.channels[record.id] = record
+                if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                    self._define(record, offset, length)
                 elif opcode == Opcode.STATISTICS:
                     statistics = record
                 elif opcode == Opcode.CHUNK_INDEX:
@@ -454,13 +499,14 @@ class _File:
 
     def _take(self, stream, offset, opcode, length):
         if opcode == Opcode.CHUNK:
-            messages = self._chunk(stream, offset, length, MAX_LOADED_BYTES, self._define)
+            messages = self._chunk(stream, offset, length, MAX_LOADED_BYTES, scanning=True)
             if messages:
                 self.blocks.append(_Block(offset, min(m.log_time for m in messages),
                                           max(m.log_time for m in messages), False))
             for message in messages:
                 self._count(message)
             return
+        self._check_definition(offset, opcode, length)
         try:
             record = _parse(opcode, _read(stream, length))
         except _Garbled as err:
@@ -473,14 +519,30 @@ class _File:
             self.metadata.setdefault(record.name, dict(record.metadata))
         elif opcode == Opcode.HEADER and offset == len(MAGIC):
             self.header = record
-        else:
-            self._define(record)
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            self._define(record, offset, length)
 
-    def _define(self, record):
-        if isinstance(record, Schema):
-            self.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            self.channels[record.id] = record
+    def _check_definition(self, offset, opcode, length, where=''):
+        """Refuse before reading it a schema or channel record longer than the bound."""
+        if opcode in (Opcode.SCHEMA, Opcode.CHANNEL) and length > MAX_DEFINITION_BYTES:
+            raise BagError(f'{self._label}: {Opcode(opcode).name.lower()} record at byte '
+                           f'{offset}{where}: must be at most {MAX_DEFINITION_BYTES} bytes, '
+                           f'got {length}')
+
+    def _define(self, record, offset, length, where=''):
+        """Keep a schema or channel record if the bag's records stay within the bound."""
+        is_schema = isinstance(record, Schema)
+        key = (Opcode.SCHEMA if is_schema else Opcode.CHANNEL, record.id)
+        cost = length + MESSAGE_OVERHEAD
+        total = self._kept.total - self._sizes.get(key, 0) + cost
+        if total > MAX_DEFINITIONS_BYTES:
+            raise BagError(f'{self._label}: {"schema" if is_schema else "channel"} record at '
+                           f'byte {offset}{where}: the schema and channel records of a bag must '
+                           f'hold at most {MAX_DEFINITIONS_BYTES} bytes in all (each counted '
+                           f'with {MESSAGE_OVERHEAD} more), got more')
+        self._kept.total = total
+        self._sizes[key] = cost
+        (self.schemas if is_schema else self.channels)[record.id] = record
 
     def _count(self, message):
         self.counts[message.channel_id] += 1
@@ -493,12 +555,14 @@ class _File:
             raise self._corrupt(offset, f'a message on channel id {message.channel_id}, which '
                                         f'no channel record defines')
 
-    def _chunk(self, stream, offset, length, budget, define=None):
+    def _chunk(self, stream, offset, length, budget, scanning=False, block=None):
         """
         Return the messages of the chunk at `offset`, inflated within the limits.
 
-        `budget` is the most bytes it may inflate to now; `define` takes the chunk's schemas
-        and channels (while scanning).
+        `budget` is the most bytes it may inflate to now, and the most its messages may cost
+        (:data:`MESSAGE_OVERHEAD` each with their bytes); while `scanning`, the chunk's schemas
+        and channels are kept; `block` is where the chunk index says the chunk's messages are
+        in time.
 
         """
         stream.seek(offset + _HEAD.size)
@@ -524,9 +588,7 @@ class _File:
                     f'{limit} bytes ({MAX_CHUNK_RATIO} times its {stored} stored bytes, at most '
                     f'{MAX_CHUNK_BYTES}), got {size}')
         if (size if compression else stored) > budget:
-            raise BagError(
-                f'{self._label}: chunk at byte {offset}: chunks overlapping in time must hold at '
-                f'most {MAX_LOADED_BYTES} bytes of messages at once, got more')
+            raise self._overloaded(offset)
         data = _read(stream, stored)
         if compression:
             data = _inflate(compression, data, size)
@@ -536,20 +598,32 @@ class _File:
         if crc and zlib.crc32(data) != crc:
             raise self._corrupt(offset, 'a chunk whose CRC does not match')
         messages = []
+        cost = 0
+        view = memoryview(data)
+        where = f' (in the chunk at byte {offset})'
         try:
-            for inner, opcode, inner_length in _heads(io.BytesIO(data), 0, len(data)):
-                if opcode not in (Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL):
+            for inner, opcode, inner_length in _views(view):
+                definition = opcode in (Opcode.SCHEMA, Opcode.CHANNEL)
+                if opcode == Opcode.MESSAGE or scanning and definition:
+                    self._check_definition(inner, opcode, inner_length, where)
+                    record = _parse(opcode, view[inner + _HEAD.size:
+                                                 inner + _HEAD.size + inner_length])
+                else:
                     continue
-                body = data[inner + _HEAD.size:inner + _HEAD.size + inner_length]
-                record = _parse(opcode, body)
                 if opcode != Opcode.MESSAGE:
-                    if define is not None:
-                        define(record)
+                    self._define(record, inner, inner_length, where)
                     continue
                 self._check_channel(offset, record)
                 if not start <= record.log_time <= end:
                     raise self._corrupt(offset, f'a message at {record.log_time} ns outside '
                                                 f'its chunk [{start}, {end}] ns')
+                if block is not None and not block.start <= record.log_time <= block.end:
+                    raise self._corrupt(offset, f'a message at {record.log_time} ns outside '
+                                                f'the [{block.start}, {block.end}] ns its chunk '
+                                                f'index gives')
+                cost += len(record.data) + MESSAGE_OVERHEAD
+                if cost > budget:
+                    raise self._overloaded(offset)
                 messages.append(record)
         except _Cut:
             raise self._corrupt(offset, 'a record overrunning its chunk') from None
@@ -564,7 +638,7 @@ class _File:
                     Opcode.MESSAGE if block.loose else Opcode.CHUNK):
                 raise _Cut
             if not block.loose:
-                return self._chunk(stream, block.offset, length, budget)
+                return self._chunk(stream, block.offset, length, budget, block=block)
             message = _parse(opcode, _read(stream, length))
         except _Cut:
             raise self._corrupt(block.offset, 'no complete chunk where the index says one '
@@ -597,13 +671,13 @@ class _File:
             while queue:
                 _, is_message, order, item = heapq.heappop(queue)
                 if is_message:
-                    loaded -= len(item.data)
+                    loaded -= len(item.data) + MESSAGE_OVERHEAD
                     yield item
                     continue
                 for index, message in enumerate(
                         self._load(stream, item, MAX_LOADED_BYTES - loaded)):
                     if message.channel_id in wanted:
-                        loaded += len(message.data)
+                        loaded += len(message.data) + MESSAGE_OVERHEAD
                         heapq.heappush(queue, (message.log_time, 1, order + (index,), message))
 
 
@@ -637,11 +711,15 @@ class BagReader:
         self.path = os.path.abspath(os.fspath(path))
         resolved, self.metadata_yaml = resolve_bag(self.path)
         self.files = [shown for shown, _ in resolved]
-        self._files = [_File(shown, real) for shown, real in resolved]
+        kept = _Kept()
+        self._files = [_File(shown, real, kept) for shown, real in resolved]
         self.truncated = any(item.truncated for item in self._files)
         self.topics: dict[str, TopicInfo] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         for item in self._files:
+            # Decoded once: thousands of channels may share one long schema.
+            texts = {key: schema.data.decode('utf-8', 'replace')
+                     for key, schema in item.schemas.items()}
             for channel_id, channel in sorted(item.channels.items()):
                 topic = self.topics.get(channel.topic)
                 if topic is None:
@@ -651,7 +729,7 @@ class BagReader:
                         _parse_qos(printable(item.path), channel),
                         channel.metadata.get('topic_type_hash', ''),
                         schema.encoding if schema else '',
-                        schema.data.decode('utf-8', 'replace') if schema else '',
+                        texts[channel.schema_id] if schema else '',
                         channel.metadata)
                     self.topics[channel.topic] = topic
                 topic.message_count += item.counts.get(channel_id, 0)

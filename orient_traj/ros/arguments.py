@@ -4,7 +4,7 @@ import os
 import re
 import stat
 
-from orient_traj.errors import clip, fail, shown as shown_value
+from orient_traj.errors import clip, fail, printable, shown as shown_value
 from orient_traj.ros.parameters import MAX_PATH
 import yaml
 
@@ -26,12 +26,17 @@ _SPECIAL_DOUBLE = re.compile(r'[+-]?\.(inf|Inf|INF)|\.(nan|NaN|NAN)')
 # A params file is read whole before rcl reads it again: a regular file of at most this many
 # bytes (the paper's scenario takes a few hundred; 10,000 waypoints of 400 characters fit).
 MAX_PARAMS_FILE = 4 * 1024 * 1024
-# Nesting of YAML mappings and lists, checked on the event stream before anything is built
+# Nesting of YAML mappings and lists, checked on each event before the node it starts is built
 # (PyYAML builds nested nodes recursively): node namespaces, ros__parameters and dotted
-# names need a handful of levels. And the values, likewise counted first: PyYAML's nodes
-# take ~1 kB each; 10,000 waypoints and every other parameter need far fewer.
+# names need a handful of levels. And the values (scalars, mappings and lists), likewise
+# counted as they come: PyYAML's nodes take ~1 kB each; 10,000 waypoints and every other
+# parameter need far fewer.
 MAX_YAML_DEPTH = 32
 MAX_YAML_VALUES = 100_000
+# Longest number read: an int64 takes 20 characters and a double's shortest repr 24; Python's
+# int() refuses more than 4300 decimal digits, and rcl reads what strtol and strtod cannot
+# take (1e5000 overflows) as a string, which no parameter of ours expects unquoted.
+MAX_NUMBER = 100
 
 
 def check(argv):
@@ -111,8 +116,11 @@ def check_override(rule):
     name, assign, text = rule.partition(':=')
     if not assign:
         fail('-p', 'must be followed by name:=value', shown_value(rule))
-    documents = _compose(text, clip(name), by_line=False)
-    _check_value(clip(name), documents[0] if documents else None, text)
+    if not name.isprintable():
+        # rcl's lexer refuses it too, quoting the rule raw in its message.
+        fail('-p', 'a parameter name must not hold control characters', shown_value(name))
+    documents = _compose(text, _named(name), by_line=False)
+    _check_value(_named(name), documents[0] if documents else None, text)
     return name
 
 
@@ -136,7 +144,7 @@ def check_params_file(path):
         Naming the file, the line and the parameter, the rule and the value.
 
     """
-    where = f'params file {path if len(path) <= MAX_PATH else clip(path)}'
+    where = f'params file {_named(path, MAX_PATH)}'
     text = _read_params_file(path, where)
     names = []
     for root in _compose(text, where, by_line=True):
@@ -146,6 +154,12 @@ def check_params_file(path):
             fail(f'{where}, line {root.start_mark.line + 1}',
                  f'must map node names to {_PARAMS_KEY}', shown_value(_shown(root, text)))
     return names
+
+
+def _named(text, limit=None):
+    """Return a name from outside as a message shows it: escaped, then cut."""
+    text = printable(text)
+    return clip(text) if limit is None else text if len(text) <= limit else clip(text)
 
 
 def _read_params_file(path, where):
@@ -189,27 +203,16 @@ def _compose(text, name, *, by_line):
     def at(mark):
         return name if mark is None or not by_line else f'{name}, line {mark.line + 1}'
 
+    loader = None
     try:
-        depth = values = 0
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
-            if isinstance(event, yaml.AliasEvent):
-                fail(at(event.start_mark), 'rcl does not read YAML aliases',
-                     shown_value('*' + event.anchor))
-            if isinstance(event, yaml.CollectionStartEvent):
-                depth += 1
-                if depth > MAX_YAML_DEPTH:
-                    fail(at(event.start_mark), f'YAML nesting must be at most {MAX_YAML_DEPTH} '
-                         'levels of mappings and lists', f'more than {MAX_YAML_DEPTH}')
-            elif isinstance(event, yaml.CollectionEndEvent):
-                depth -= 1
-            elif isinstance(event, yaml.ScalarEvent):
-                values += 1
-                if values > MAX_YAML_VALUES:
-                    fail(at(event.start_mark), f'YAML must hold at most {MAX_YAML_VALUES} '
-                         'values', f'more than {MAX_YAML_VALUES}')
-        return list(yaml.compose_all(text, Loader=yaml.SafeLoader))
+        # Its reader may refuse the text already: a control character.
+        loader = _BoundedLoader(text, at)
+        documents = []
+        while loader.check_node():
+            documents.append(loader.get_node())
+        return documents
     except yaml.MarkedYAMLError as err:
-        problem = err.problem or str(err).splitlines()[0]
+        problem = printable(err.problem or str(err).splitlines()[0])
         if 'mapping values' in problem:
             problem += '; ' + CALL_FORM
         # At the end of the text (an unclosed quote) the line where it began says more.
@@ -219,7 +222,46 @@ def _compose(text, name, *, by_line):
         shown = lines[mark.line].strip() if mark is not None and mark.line < len(lines) else text
         fail(at(mark), f'YAML cannot read it ({problem})', shown_value(shown))
     except yaml.YAMLError as err:
-        fail(name, 'YAML cannot read it', str(err).splitlines()[0])
+        fail(name, 'YAML cannot read it', _named(str(err).splitlines()[0]))
+    finally:
+        if loader is not None:
+            loader.dispose()
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """
+    PyYAML's safe composer, its events bounded as they come, before the nodes they make.
+
+    Aliases, nesting past `MAX_YAML_DEPTH` and more than `MAX_YAML_VALUES` nodes are refused
+    in one pass: the composer builds nested nodes recursively, one level per event read.
+
+    """
+
+    def __init__(self, text, at):
+        super().__init__(text)
+        self._at = at
+        self._depth = self._values = 0
+
+    def get_event(self):
+        """Return the next event of the stream, refusing it if it breaks a bound."""
+        event = super().get_event()
+        if isinstance(event, yaml.AliasEvent):
+            fail(self._at(event.start_mark), 'rcl does not read YAML aliases',
+                 shown_value('*' + event.anchor))
+        if isinstance(event, yaml.CollectionStartEvent):
+            self._depth += 1
+            if self._depth > MAX_YAML_DEPTH:
+                fail(self._at(event.start_mark), f'YAML nesting must be at most '
+                     f'{MAX_YAML_DEPTH} levels of mappings and lists',
+                     f'more than {MAX_YAML_DEPTH}')
+        elif isinstance(event, yaml.CollectionEndEvent):
+            self._depth -= 1
+        if isinstance(event, (yaml.ScalarEvent, yaml.CollectionStartEvent)):
+            self._values += 1
+            if self._values > MAX_YAML_VALUES:
+                fail(self._at(event.start_mark), f'YAML must hold at most {MAX_YAML_VALUES} '
+                     'values', f'more than {MAX_YAML_VALUES}')
+        return event
 
 
 def _check_nodes(mapping, where, text, names, *, wildcard):
@@ -235,7 +277,7 @@ def _check_nodes(mapping, where, text, names, *, wildcard):
         elif isinstance(value, yaml.MappingNode):
             _check_nodes(value, where, text, names, wildcard=wildcard or '*' in key.value)
         else:
-            fail(f'{line}: {clip(key.value)}', f'must be a node name holding {_PARAMS_KEY}',
+            fail(f'{line}: {_named(key.value)}', f'must be a node name holding {_PARAMS_KEY}',
                  shown_value(_shown(value, text)))
 
 
@@ -250,7 +292,7 @@ def _check_parameters(mapping, prefix, where, text):
         else:
             # rcl reads {} as a parameter without a value.
             if not isinstance(value, yaml.MappingNode):
-                _check_value(f'{line}: {clip(name)}', value, _shown(value, text))
+                _check_value(f'{line}: {_named(name)}', value, _shown(value, text))
             yield name
 
 
@@ -272,6 +314,7 @@ def _check_value(name, node, shown):
         fail(name, f'must be one value or a [list], not a YAML mapping ({CALL_FORM})',
              shown_value(shown))
     if isinstance(node, yaml.ScalarNode):
+        _kind(node, name)
         return
     kinds = set()
     for item in _items(node):
@@ -280,7 +323,7 @@ def _check_value(name, node, shown):
                  shown_value(shown))
         if _empty(item):
             fail(name, 'every item must have a value', shown_value(shown))
-        kinds.add(_kind(item))
+        kinds.add(_kind(item, name))
     if len(kinds) > 1:
         split = any('(' in item.value and ')' not in item.value for item in _items(node))
         fail(name, ONE_TYPE + ('; a comma in [..] splits an unquoted orientation: quote each one'
@@ -310,13 +353,16 @@ def _shown(node, text):
     return node.value if isinstance(node, yaml.ScalarNode) else source.splitlines()[0]
 
 
-def _kind(scalar):
-    """Return the type rcl gives a scalar: bool, integer, double or string."""
+def _kind(scalar, name):
+    """Return the type rcl gives a scalar: bool, integer, double or string; no long number."""
     text = scalar.value
     if scalar.style in ("'", '"'):
         return 'string'
     if text in _BOOLS:
         return 'bool'
+    if len(text) > MAX_NUMBER and (_INTEGER.fullmatch(text) or _is_float(text)):
+        fail(name, f'a number must be at most {MAX_NUMBER} characters (quote a text)',
+             shown_value(text))
     if _INTEGER.fullmatch(text):
         digits = text.lstrip('+-')
         base = 16 if digits[1:2] in ('x', 'X') else 8 if digits.startswith('0') else 10
@@ -324,11 +370,18 @@ def _kind(scalar):
             return 'integer'
     if _SPECIAL_DOUBLE.fullmatch(text):
         return 'double'
-    try:
-        value = float(text)
-    except ValueError:
+    if not _is_float(text):
         return 'string'
+    value = float(text)
     # strtod stops at an underscore, and refuses (ERANGE) what overflows.
     if '_' in text or (math.isinf(value) and 'inf' not in text.lower()):
         return 'string'
     return 'double'
+
+
+def _is_float(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -5,7 +5,7 @@ import threading
 import warnings
 
 import orient_traj as ot
-from orient_traj.errors import clip, fail, shown
+from orient_traj.errors import clip, fail, printable, shown
 from orient_traj.ros import compat
 from orient_traj.text import MAX_TEXT
 from orient_traj.trajectory import MAX_WAYPOINTS
@@ -25,6 +25,9 @@ MAX_LIMIT = 1e9
 MAX_NAME = 255
 MAX_WORD = 32
 MAX_PATH = 4095
+# Names from a section for every node that are not ours are logged one a line up to this
+# many, the rest counted in one line: such a section may hold thousands.
+MAX_IGNORED_LOGGED = 10
 
 _PLANNING = threading.Lock()
 _STRING = ParameterType.PARAMETER_STRING
@@ -226,11 +229,11 @@ def unknown_rule(name, value):
     head, _, kind = name.partition('.')
     if head in ORIENTATIONS and kind:
         values = ', '.join(map(str, value)) if isinstance(value, list) else '...'
-        hint = (f'orientation text is one string in the call form: {head}: {clip(kind)}'
-                f'({clip(values)})')
+        hint = (f'orientation text is one string in the call form: {head}: '
+                f'{clip(printable(kind))}({clip(printable(values))})')
     else:
         hint = 'its parameters: ' + ', '.join(NAMES)
-    return f'{clip(name)}: is not a parameter of orient_traj ({hint}): {shown(value)}'
+    return f'{clip(printable(name))}: is not a parameter of orient_traj ({hint}): {shown(value)}'
 
 
 def refusal(parameter):
@@ -393,15 +396,22 @@ def declare(node, shared):
     overrides = compat.parameter_overrides(node)
     # ROS ignores overrides nobody declares: a misspelt name, or goal.quaternion from an
     # unquoted `goal: {quaternion: [...]}`, would silently run the default instead.
+    ignored = []
     for name in sorted(overrides):
         if name in SPECS or node.has_parameter(name):
             continue
-        reason = unknown_rule(name, overrides[name].value)
         # goal.quaternion is our goal mistyped even in a section for every node: it would
         # start with the default goal.
         if name not in shared or name.partition('.')[0] in ORIENTATIONS:
-            raise StartupError('invalid parameters: ' + reason)
-        node.get_logger().warning(f'ignored (from a section for every node): {reason}')
+            raise StartupError('invalid parameters: ' + unknown_rule(name, overrides[name].value))
+        ignored.append(name)
+    for name in ignored[:MAX_IGNORED_LOGGED]:
+        node.get_logger().warning('ignored (from a section for every node): '
+                                  + unknown_rule(name, overrides[name].value))
+    if len(ignored) > MAX_IGNORED_LOGGED:
+        node.get_logger().warning(
+            f'ignored (from a section for every node): {len(ignored) - MAX_IGNORED_LOGGED} more '
+            'names that are not parameters of orient_traj')
     for name in NAMES:
         value = default(name)
         if name in overrides:

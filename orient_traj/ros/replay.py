@@ -37,7 +37,7 @@ import numpy as np
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.qos import qos_from_dict
 from orient_traj.bag.reader import BagReader
-from orient_traj.errors import OrientationError, shown
+from orient_traj.errors import clip, OrientationError, shown
 from orient_traj.ros import compat
 import rclpy
 from rclpy.duration import Duration
@@ -137,15 +137,15 @@ def message_class(type_name):
     listed = _indexed_messages(package)
     if listed is None or name not in listed:
         where = 'is not an interface package' if listed is None else 'has no such message'
-        raise BagError(f'type: {package} {where} in the ament index here, so it cannot be '
-                       f'published, got {type_name!r}')
+        raise BagError(f'type: {clip(package)} {where} in the ament index here, so it cannot be '
+                       f'published, got {shown(type_name)}')
     try:
         found = getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError):
         found = None
     if not compat.is_generated_message(found, package, name):
-        raise BagError(f'type: {type_name} has no generated Python message class here, so '
-                       'it cannot be published')
+        raise BagError(f'type: {clip(type_name)} has no generated Python message class here, '
+                       'so it cannot be published')
     return found
 
 

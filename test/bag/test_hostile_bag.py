@@ -12,6 +12,7 @@ import json
 import os
 import pathlib
 import random
+import re
 import struct
 import subprocess
 import sys
@@ -25,11 +26,14 @@ from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, M
 from orient_traj.bag import reader as bag_reader
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.info import info
+from orient_traj.bag.metadata import (bag_metadata, dump_yaml, parse_metadata_yaml,
+                                      write_metadata_yaml)
 from orient_traj.bag.reader import BagReader
 from orient_traj.cli import main
 import pytest
 from rclpy.serialization import serialize_message
 from support import run_cli_batch
+import yaml
 import zstandard
 
 MiB = 2 ** 20
@@ -566,3 +570,255 @@ def test_info_escapes_control_characters_from_the_bag(tmp_path):
     assert 'Metadata run\\x1bc:' in text and 'value\\x1b[31m\\nForged: too' in text
     assert 'ok    : ünï' in text and 'evil\\x1b.mcap' in text
     assert BagReader(str(path)).topics[topic].type == 'pkg/msg/T\x07ype\r'
+
+
+# ---------------------------------------------------------------- what messages and records cost
+
+def _padded_zstd(blocks, size):
+    """
+    Compress `blocks` (`size` bytes in all) as one zstd frame, without making them at once.
+
+    A skippable frame pads the result to a thousandth of `size`, so that the chunk keeps
+    within the reader's inflation ratio: only the other bounds can refuse it.
+
+    """
+    compressor = zstandard.ZstdCompressor(level=1).compressobj()
+    data = b''.join([compressor.compress(block) for block in blocks] + [compressor.flush()])
+    pad = max(0, size // 1000 + 1 - len(data))
+    return data + struct.pack('<II', 0x184D2A50, pad) + bytes(pad)
+
+
+def _zstd_chunk(blocks, size):
+    return Chunk(compression='zstd', data=_padded_zstd(blocks, size), message_start_time=T0,
+                 message_end_time=T0, uncompressed_crc=0, uncompressed_size=size)
+
+
+def _empty_messages(count):
+    one = _bytes(Message(channel_id=1, sequence=0, log_time=T0, publish_time=T0, data=b''))
+    return one, count * len(one)
+
+
+def test_each_message_held_counts_beyond_its_bytes(tmp_path, monkeypatch):
+    """Empty messages are not free: 3000 of them (93 KB) break a bound of 1 MiB held at once."""
+    monkeypatch.setattr(bag_reader, 'MAX_LOADED_BYTES', MiB)
+    for count, refused in ((1000, False), (3000, True)):
+        one, size = _empty_messages(count)
+        chunk = _chunk([], inner=one * count)
+        scanned = _mcap(tmp_path / f'scan{count}.mcap', [chunk], summary=False)
+        indexed = _mcap(tmp_path / f'indexed{count}.mcap', [chunk], count=count)
+        if not refused:
+            assert BagReader(str(scanned)).message_count == count
+            assert len(list(BagReader(str(indexed)).messages())) == count
+            continue
+        fragment = (f'chunk at byte 197: chunks overlapping in time must hold at most {MiB} '
+                    'bytes of messages at once (each message counted with 512 more), got more')
+        with pytest.raises(BagError, match=re.escape(fragment)):
+            BagReader(str(scanned))
+        with pytest.raises(BagError, match='each message counted with 512 more'):
+            list(BagReader(str(indexed)).messages())
+
+
+def test_a_chunk_of_millions_of_empty_messages_is_refused_within_bounded_memory(tmp_path):
+    """A 0.5 MB chunk inflating to 17 million empty messages: one line under 1.5 GiB."""
+    one, size = _empty_messages(500 * MiB // 31)
+    count = size // len(one)
+    per = 2 ** 21
+    chunk = _zstd_chunk((one * min(per, count - start) for start in range(0, count, per)), size)
+    _mcap(tmp_path / 'scan' / 'bag_0.mcap', [chunk], summary=False)
+    _mcap(tmp_path / 'indexed' / 'bag_0.mcap', [chunk], count=count)
+    argvs = [['info', str(tmp_path / 'scan')],
+             ['plot', str(tmp_path / 'indexed'), '-o', str(tmp_path / 'out')]]
+    for argv, result in zip(argvs, _in_child(argvs, headroom=1536 * MiB, timeout=240)):
+        _one_line(result, argv[0], 'bag_0.mcap: chunk at byte 197: chunks overlapping in time '
+                  f'must hold at most {2 ** 30} bytes of messages at once (each message '
+                  'counted with 512 more)')
+
+
+def _schema_head(schema_id, size):
+    """Return the bytes of a schema record of `size` bytes of data, up to that data."""
+    name, encoding = b'x', b'ros2msg'
+    length = 2 + 4 + len(name) + 4 + len(encoding) + 4 + size
+    return (struct.pack('<BQHI', 0x03, length, schema_id, len(name)) + name
+            + struct.pack('<I', len(encoding)) + encoding + struct.pack('<I', size))
+
+
+def _schema_chunk(schema_id, size):
+    """Return a zstd chunk holding one schema record of `size` zero bytes of data."""
+    head = _schema_head(schema_id, size)
+    block = 64 * MiB
+    blocks = [head] + [bytes(min(block, size - start)) for start in range(0, size, block)]
+    return _zstd_chunk(blocks, len(head) + size)
+
+
+def test_schemas_in_chunks_are_refused_before_they_are_kept_within_bounded_memory(tmp_path):
+    """Eight 0.5 MB chunks of a 500 MiB schema each: the first is refused in one line."""
+    _mcap(tmp_path / 'huge' / 'bag_0.mcap', [_schema_chunk(10 + i, 500 * MiB) for i in range(8)],
+          summary=False)
+    argvs = [['info', str(tmp_path / 'huge')],
+             ['plot', str(tmp_path / 'huge'), '-o', str(tmp_path / 'out')]]
+    for argv, result in zip(argvs, _in_child(argvs, headroom=1024 * MiB, timeout=120)):
+        _one_line(result, argv[0], 'schema record at byte 0 (in the chunk at byte 197): must be '
+                  f'at most {4 * MiB} bytes, got {500 * MiB + 22}')
+
+
+def test_schema_and_channel_records_kept_are_bounded_one_by_one_and_in_all(tmp_path, capsys):
+    """A long schema or channel anywhere in the file, or 70 MiB of schemas in chunks: one line."""
+    long_schema = Schema(id=1, name=TYPE, encoding='ros2msg', data=bytes(5 * MiB))
+    wide = Channel(id=1, topic='/orientation', message_encoding='cdr', schema_id=1,
+                   metadata={'x': 'y' * (5 * MiB)})
+    cases = []
+    for name, options, length in (
+            ('schema', {'schemas': (long_schema,)}, 5 * MiB + 14 + len(TYPE) + 7),
+            ('channel', {'channels': (wide,)}, 5 * MiB + 28 + len('/orientation'))):
+        for summary in (True, False):  # in the summary, or before the chunks when scanning
+            bag = tmp_path / f'{name}{summary}'
+            _mcap(bag / 'bag_0.mcap', [_chunk([_message(0)])], summary=summary, **options)
+            cases.append((bag, (f'bag_0.mcap: {name} record at byte ',
+                                f': must be at most {4 * MiB} bytes, got {length}')))
+    many = _mcap(tmp_path / 'many' / 'bag_0.mcap',
+                 [_schema_chunk(10 + i, 3 * MiB + MiB // 2) for i in range(20)], summary=False)
+    cases.append((many.parent, (
+        'schema record at byte 0 (in the chunk at byte', 'the schema and channel records of a '
+        f'bag must hold at most {64 * MiB} bytes in all (each counted with 512 more), got more')))
+    for bag, fragments in cases:
+        for argv in (['info', str(bag)], ['plot', str(bag), '-o', str(tmp_path / 'out')]):
+            _refused(capsys, argv, *fragments)
+
+
+def test_channels_sharing_a_long_schema_hold_its_text_once(tmp_path):
+    """2000 channels of one 3 MiB schema read within 512 MiB (a text each would take 6 GB)."""
+    schema = Schema(id=1, name=TYPE, encoding='ros2msg', data=b'#' * (3 * MiB))
+    channels = [Channel(id=i, topic=f'/t{i}', message_encoding='cdr', metadata={}, schema_id=1)
+                for i in range(1, 2001)]
+    inner = _bytes(schema, *channels)
+    chunk = _zstd_chunk([inner], len(inner))
+    bag = tmp_path / 'shared'
+    _mcap(bag / 'bag_0.mcap', [chunk], summary=False, channels=(), schemas=())
+    (result,) = _in_child([['info', str(bag)]], timeout=120)
+    status, out, err = result
+    assert status == 0 and 'Traceback' not in err, err
+    assert out.count(f'| Type: {TYPE} |') == 2000, out[-2000:]
+
+
+# ---------------------------------------------------------------- integers and values in YAML
+
+def test_over_long_integers_in_bag_yaml_give_one_line_naming_the_file_and_field(
+        tmp_path, capsys):
+    """5000-digit, hex and base-60 integers and a 13th month: one line, never a ValueError."""
+    big = '9' * 5000
+    rule = 'YAML integers must be at most 100 characters long, got'
+    top = _metadata_yaml(tmp_path / 'top', ['bag_0.mcap'], f'  message_count: {big}\n')
+    _good(top / 'bag_0.mcap')
+    base60 = _metadata_yaml(tmp_path / 'base60', ['bag_0.mcap'],
+                            '  message_count: ' + ':'.join(['59'] * 3000) + '\n')
+    _good(base60 / 'bag_0.mcap')
+    date = _metadata_yaml(tmp_path / 'date', ['bag_0.mcap'], '  custom_data: {a: 2001-13-01}\n')
+    _good(date / 'bag_0.mcap')
+    for bag, fragment in ((top, f'message_count: {rule} 5000'),
+                          (base60, f'message_count: {rule} 8999'),
+                          (date, 'YAML values must be what their tags say, got ValueError: '
+                                 'month must be in 1..12')):
+        for argv in (['info', str(bag)], ['info', str(bag), '--reindex'],
+                     ['plot', str(bag), '-o', str(tmp_path / 'out')]):
+            line = _refused(capsys, argv, f'{bag}/metadata.yaml', fragment)
+            assert len(line) < 300, line
+        if bag != date:
+            assert 'line 5: rosbag2_bagfile_information.message_count' in line, line
+    for name, qos, length in (('decimal', f'- depth: {big}\n', 5000),
+                              ('hex', '- history: 1\n  depth: 0x' + 'f' * 300 + '\n', 302)):
+        channel = Channel(id=1, topic='/orientation', message_encoding='cdr', schema_id=1,
+                          metadata={'offered_qos_profiles': qos})
+        _good(tmp_path / name / 'bag_0.mcap', channels=(channel,))
+        for argv in (['info', str(tmp_path / name)], ['info', str(tmp_path / name), '--reindex'],
+                     ['plot', str(tmp_path / name), '-o', str(tmp_path / 'out')]):
+            _refused(capsys, argv, "bag_0.mcap: channel '/orientation': offered_qos_profiles, "
+                     f'line {qos.count(chr(10))}: [0].depth: {rule} {length}')
+    _good(tmp_path / 'record.mcap', metadata=[('rosbag2', {
+        'serialized_metadata': f'rosbag2_bagfile_information:\n  ros_distro: {big}\n'})])
+    _refused(capsys, ['info', str(tmp_path / 'record.mcap')],
+             'record.mcap: metadata record rosbag2: serialized_metadata, line 2: '
+             f'rosbag2_bagfile_information.ros_distro: {rule} 5000')
+
+
+# ---------------------------------------------------------------- metadata.yaml written back
+
+HOSTILE_STRINGS = ['a\nb', 'x: 1\n  storage_identifier: sqlite3\n  zz:\n    - q', '/a\x85b',
+                   '/a\x7fb', 'x: y', 'x #y', '#x', ' lead', 'trail ', '\tx', 'ünï € 😀',
+                   '\u2028\u2029', '\ufeffx', '\x00\x1b[2J\r\x9f', '"\'\\', '', 'yes', '~',
+                   '1.5', '12', '- a', '{a: 1}', '[1]', '&a', '*a', '!x', '%x', '@x', '`x',
+                   '|', '>', '?', ':', '-', ',', 'k' * 2000]
+
+
+def test_metadata_yaml_reads_back_every_string_it_writes(tmp_path):
+    """Keys and values with line breaks, U+0085, DEL, ': ', '#', spaces or unicode round-trip."""
+    value = {'keys': {text: text for text in HOSTILE_STRINGS}, 'values': HOSTILE_STRINGS,
+             'nested': [[1, ['a\nb']], {}, [], [{'x\n': {'y: 1': ['z']}}]]}
+    assert yaml.safe_load(dump_yaml(value)) == value
+    topics = [{'name': text, 'type': text, 'offered_qos_profiles': [{text: text}],
+               'type_description_hash': text, 'message_count': 1} for text in HOSTILE_STRINGS]
+    metadata = bag_metadata([('bag_0.mcap', T0, T0, 1)], topics, ros_distro='x: y\nz',
+                            custom_data={text: text for text in HOSTILE_STRINGS})
+    write_metadata_yaml(str(tmp_path), metadata)
+    raw = (tmp_path / 'metadata.yaml').read_bytes()
+    assert parse_metadata_yaml(raw, 'metadata.yaml', str(tmp_path)) == metadata
+
+
+def test_reindex_of_hostile_names_reads_back_the_same_names(tmp_path, capsys):
+    """--reindex of topics and QoS keys that break YAML lines writes what reads back the same."""
+    topics = ['/a\x85b', '/a\x7fb', '/x\n  storage_identifier: sqlite3', '/ünï #x', '/y: z']
+    injected = 'x: 1\n  storage_identifier: sqlite3\n  zz:\n    - topic_metadata:\n        q'
+    qos = '- ' + json.dumps({'history': 'keep_last', 'depth': 10, injected: 1})
+    channels = [Channel(id=i + 1, topic=topic, message_encoding='cdr', schema_id=1,
+                        metadata={'offered_qos_profiles': qos}) for i, topic in enumerate(topics)]
+    bag = tmp_path / 'bag'
+    _good(bag / 'bag_0.mcap', channels=tuple(channels))
+    status, out, err = _run(capsys, ['info', str(bag), '--reindex'])
+    assert status == 0 and not err, err
+    reader = BagReader(str(bag))
+    written = reader.metadata_yaml
+    assert written['storage_identifier'] == 'mcap' and 'zz' not in written
+    assert [entry['topic_metadata']['name'] for entry in written['topics_with_message_count']
+            ] == topics == list(reader.topics)
+    assert all(entry['topic_metadata']['offered_qos_profiles'] == [
+        {'history': 'keep_last', 'depth': 10, injected: 1}]
+        for entry in written['topics_with_message_count'])
+    status, out, err = _run(capsys, ['info', str(bag)])
+    assert status == 0 and not err and 'Warning' not in out, out
+
+
+# ---------------------------------------------------------------- chunk indexes that lie
+
+def test_a_chunk_index_that_lies_about_times_is_refused_not_read_out_of_order(tmp_path,
+                                                                              capsys):
+    """An index placing a chunk 1 s after its messages would reorder them: one line instead."""
+    first = _chunk([_message(i) for i in range(5)])
+    second = _chunk([_message(i) for i in range(5, 10)])
+    out = bytearray(MAGIC + _bytes(Header(profile='ros2', library='test'), SCHEMA, CHANNEL))
+    indexes = []
+    for chunk, lie in ((first, 10 ** 9), (second, 0)):
+        offset = len(out)
+        out += _bytes(chunk)
+        indexes.append(ChunkIndex(
+            chunk_length=len(out) - offset, chunk_start_offset=offset, compression='',
+            compressed_size=len(chunk.data), message_end_time=chunk.message_end_time + lie,
+            message_index_length=0, message_index_offsets={},
+            message_start_time=chunk.message_start_time + lie,
+            uncompressed_size=chunk.uncompressed_size))
+    out += _bytes(DataEnd(data_section_crc=0))
+    start = len(out)
+    out += _bytes(SCHEMA, CHANNEL, Statistics(
+        attachment_count=0, channel_count=1, channel_message_counts={1: 10}, chunk_count=2,
+        message_count=10, message_end_time=T0, message_start_time=T0, metadata_count=0,
+        schema_count=1), *indexes)
+    out += _bytes(Footer(summary_start=start, summary_offset_start=0, summary_crc=0)) + MAGIC
+    bag = tmp_path / 'lying'
+    bag.mkdir()
+    (bag / 'bag_0.mcap').write_bytes(bytes(out))
+    fragment = (f'corrupt MCAP record at byte 197: a message at {T0} ns outside the '
+                f'[{T0 + 10 ** 9}, {T0 + 10 ** 9 + 4_000_000}] ns its chunk index gives')
+    with pytest.raises(BagError, match=re.escape(fragment)):
+        list(BagReader(str(bag)).messages())
+    argvs = [['plot', str(bag), '-o', str(tmp_path / 'out')],
+             ['replay', str(bag), '--wait', '0', '--report']]
+    for argv, result in zip(argvs, run_cli_batch(argvs)):
+        _one_line(result, argv[0], fragment)

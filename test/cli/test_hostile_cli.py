@@ -6,7 +6,7 @@ import subprocess
 import sys
 import warnings
 
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import QuaternionStamped, TwistStamped
 from hypothesis import given, settings, strategies as st
 from mcap.writer import Writer
 import numpy as np
@@ -158,8 +158,8 @@ def test_property_accepted_plans_are_finite(points, method, profile, duration, c
         except ot.OrientationError as err:
             assert str(err).startswith(('max_velocity', 'max_acceleration')), str(err)
             return
-    for name in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'speed',
-                 'positions'):
+    for name in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'angular_jerk',
+                 'speed', 'positions'):
         assert np.isfinite(getattr(traj, name)).all(), name
     assert all(math.isfinite(traj.metrics[k]) for k in traj.metrics if k != 'speed_spread')
     json.loads(traj.to_json(), parse_constant=_refuse)
@@ -271,6 +271,31 @@ def test_bag_with_more_samples_than_plot_draws_is_refused(tmp_path, monkeypatch)
     write_bag(str(tmp_path / 'b.mcap'), '/orient_traj/orientation', count=11)
     with pytest.raises(ot.OrientationError, match='plot draws at most 10 samples'):
         series_module.load_series(str(tmp_path / 'b.mcap'))
+
+
+def test_bag_with_more_twists_than_plot_draws_is_refused(tmp_path, monkeypatch):
+    """Twists are counted too: a bag of 2 orientations and many twists is refused, not kept."""
+    monkeypatch.setattr(series_module, 'MAX_PLOT_SAMPLES', 10)
+    path = tmp_path / 'twists.mcap'
+    with open(path, 'wb') as stream:
+        writer = Writer(stream)
+        writer.start(profile='ros2', library='test_hostile_cli')
+        channels = {}
+        for topic, type_name in (('/o/orientation', decode.ORIENTATION_TYPE),
+                                 ('/o/twist', decode.TWIST_TYPE)):
+            schema = writer.register_schema(type_name, 'ros2msg', b'')
+            channels[topic] = writer.register_channel(topic, 'cdr', schema)
+        for i in range(2):
+            msg = QuaternionStamped()
+            msg.header.stamp.nanosec, msg.quaternion.w = i, 1.0
+            writer.add_message(channels['/o/orientation'], i, serialize_message(msg), i)
+        for i in range(11):
+            msg = TwistStamped()
+            msg.header.stamp.nanosec = 100 + i
+            writer.add_message(channels['/o/twist'], 100 + i, serialize_message(msg), 100 + i)
+        writer.finish()
+    with pytest.raises(ot.OrientationError, match='/o/twist: plot draws at most 10 samples'):
+        series_module.load_series(str(path))
 
 
 _LIMITED = r"""

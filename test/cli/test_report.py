@@ -119,6 +119,7 @@ def test_metrics_table_against_recomputed_truth(compared):
             'speed_spread': v[1:-1].max() / v[1:-1].min(),
             'max_angular_velocity': np.linalg.norm(traj.angular_velocity, axis=1).max(),
             'max_angular_acceleration': np.linalg.norm(traj.angular_acceleration, axis=1).max(),
+            'max_angular_jerk': np.linalg.norm(traj.angular_jerk, axis=1).max(),
         }
         for name, value in truth.items():
             assert table[method][name] == pytest.approx(value, rel=1e-6, abs=1e-9), \

@@ -335,7 +335,8 @@ def test_no_sign_flips_between_samples(method):
 
 def assert_all_finite(traj):
     """Assert no NaN/inf anywhere in a trajectory's arrays and metrics."""
-    for name in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'speed'):
+    for name in ('t', 'quaternions', 'angular_velocity', 'angular_acceleration', 'angular_jerk',
+                 'speed'):
         assert np.all(np.isfinite(getattr(traj, name))), name
     for key, value in traj.metrics.items():
         assert np.all(np.isfinite(value)), (key, value)

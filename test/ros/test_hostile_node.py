@@ -15,7 +15,7 @@ from orient_traj import errors
 from orient_traj.bag import writer as writer_module
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import BagWriter
-from orient_traj.ros import arguments, messages
+from orient_traj.ros import arguments, messages, parameters
 from orient_traj.ros.node import OrientTrajNode
 from orient_traj.ros.spinning import Spinner
 import pytest
@@ -344,6 +344,112 @@ def test_params_files_that_are_not_small_regular_files_are_refused(tmp_path):
         assert status == 2 and time.monotonic() - began < 10
         line = one_short_line(err)
         assert line.startswith(f'orient_traj_node: params file {path}: ') and said in line, line
+
+
+NINES = '9' * 5000
+
+
+@pytest.mark.parametrize('where, ros_args', [
+    ('waypoints', ('-p', f'waypoints:=[{NINES}, 1]')),
+    ('rate', ('-p', f'rate:={NINES}')),
+    ('line 3: waypoints', ('--params-file', f'waypoints: [{NINES}, 1]')),
+])
+def test_an_over_long_number_is_one_line_and_exit_2(tmp_path, where, ros_args):
+    """A number past 100 characters (int() refuses 4300 digits) is refused naming it."""
+    flag, value = ros_args
+    if flag == '--params-file':
+        params_file = tmp_path / 'big.yaml'
+        params_file.write_text(f'orient_traj:\n  ros__parameters:\n    {value}\n')
+        value = str(params_file)
+    status, err = launch(flag, value)
+    assert status == 2
+    line = one_short_line(err)
+    assert f'{where}: a number must be at most {arguments.MAX_NUMBER} characters' in line, line
+    assert line.endswith("'… (5000 characters)"), line
+
+
+def test_numbers_up_to_the_bound_are_read_as_rcl_reads_them():
+    """The bound leaves every number rcl reads alone, however many digits it is written with."""
+    exact = '0.1000000000000000055511151231257827021181583404541015625'
+    arguments.check_override(f'waypoints:=[{exact}, 2.5]')
+    arguments.check_override('rate:=' + '1' * arguments.MAX_NUMBER)
+    # Past int64, rcl reads a number as a string: mixed with an integer it is refused.
+    with pytest.raises(errors.OrientationError, match='every item must be of one type'):
+        arguments.check_override('waypoints:=[' + '9' * 30 + ', 1]')
+    with pytest.raises(errors.OrientationError, match='a number must be at most 100'):
+        arguments.check_override('rate:=' + '1' * (arguments.MAX_NUMBER + 1))
+
+
+# A key that would colour the terminal and forge a second line, as YAML's escapes write it.
+FORGING = r'"g\e[31mX\nFAKE"'
+ESCAPED = r'g\x1b[31mX\nFAKE'
+
+
+def _no_control_characters(err):
+    assert '\x1b' not in err and '\r' not in err, repr(err[-2000:])
+
+
+def test_control_characters_in_names_are_escaped_in_refusals(tmp_path):
+    """Names from a params file or -p reach the terminal escaped: one line, no ESC."""
+    params_file = tmp_path / 'esc.yaml'
+    params_file.write_text(
+        f'orient_traj:\n  ros__parameters:\n    {FORGING}: {{a: 1, b: [1, "x"]}}\n')
+    status, err = launch('--params-file', str(params_file))
+    assert status == 2
+    _no_control_characters(err)
+    assert f'line 3: {ESCAPED}.b: every item must be of one type' in one_short_line(err)
+    status, err = launch('-p', 'x\x1b[31mRED\nFORGED:=[1, "a"]')
+    assert status == 2
+    _no_control_characters(err)
+    assert one_short_line(err) == ('orient_traj_node: -p: a parameter name must not hold control '
+                                   r"characters: 'x\x1b[31mRED\nFORGED'")
+    # rcl reads the key; the node refuses it as a name it does not have.
+    params_file.write_text(f'orient_traj:\n  ros__parameters:\n    {FORGING}: 1\n')
+    status, err = launch('--params-file', str(params_file))
+    assert status == 2
+    _no_control_characters(err)
+    [line] = err.strip().splitlines()
+    assert f'invalid parameters: {ESCAPED}: is not a parameter of orient_traj' in line, line
+    # A control character in the path the file is named by.
+    odd = tmp_path / 'a\x1b[2J\nb.yaml'
+    odd.write_text('orient_traj:\n  ros__parameters:\n    waypoints: [1, "a"]\n')
+    status, err = launch('--params-file', str(odd))
+    assert status == 2
+    _no_control_characters(err)
+    assert r'a\x1b[2J\nb.yaml, line 3: waypoints: every item' in one_short_line(err)
+
+
+def _every_node_section(keys):
+    """Return a params file whose section for every node holds `keys`, and ours a bad mode."""
+    return ('/**:\n  ros__parameters:\n' + ''.join(f'    {key}: 1\n' for key in keys)
+            + 'orient_traj:\n  ros__parameters:\n    mode: bogus\n')
+
+
+def test_control_characters_in_names_for_every_node_are_escaped_in_the_log(tmp_path):
+    """A name the node ignores from a section for every node is logged escaped, on one line."""
+    params_file = tmp_path / 'wesc.yaml'
+    params_file.write_text(_every_node_section([FORGING]))
+    status, err = launch('--params-file', str(params_file))
+    # The refused mode ends the launch, after the ignored name is logged.
+    assert status == 2 and 'invalid parameters: mode: must be one of' in err, err
+    _no_control_characters(err)
+    ignored = [line for line in err.splitlines() if 'ignored (from a section' in line]
+    assert len(ignored) == 1 and f': {ESCAPED}: is not a parameter of' in ignored[0], err
+
+
+def test_many_names_for_every_node_are_logged_in_a_few_lines(tmp_path):
+    """45,000 names for other nodes: the first 10 logged, the rest counted in one line."""
+    count = 45_000
+    params_file = tmp_path / 'wild.yaml'
+    params_file.write_text(_every_node_section(f'k{k}' for k in range(count)))
+    status, err = launch('--params-file', str(params_file), timeout=120)
+    assert status == 2 and 'invalid parameters: mode: must be one of' in err, err[-2000:]
+    ignored = [line for line in err.splitlines() if 'ignored (from a section' in line]
+    assert len(ignored) == parameters.MAX_IGNORED_LOGGED + 1, err[-2000:]
+    assert ': k0: is not a parameter of orient_traj' in ignored[0]
+    assert ignored[-1].endswith(
+        f': {count - parameters.MAX_IGNORED_LOGGED} more names that are not parameters of '
+        'orient_traj'), ignored[-1]
 
 
 # ---------------------------------------------------------------- a disk that fills up

@@ -160,6 +160,33 @@ def test_message_class_refuses_names_that_are_no_installed_message(type_name):
     assert str(raised.value).startswith('type: ') and '\n' not in str(raised.value)
 
 
+def test_a_huge_type_name_from_a_bag_is_shown_cut_in_a_short_line(tmp_path):
+    """200 KB message or package names are refused, and skipped by replay, in short lines."""
+    message = 'std_msgs/msg/A' + 'a' * 200_000
+    package = 'a' * 200_000 + '/msg/A'
+    for name in (message, package):
+        with pytest.raises(BagError) as raised:
+            message_class(name)
+        line = str(raised.value)
+        assert len(line) < 300 and '\n' not in line, line
+        assert line.endswith(f'… ({len(name)} characters)'), line
+    bag = _bag(tmp_path / 'long.mcap', [('/ok', STRING, [QOS], 'cdr'),
+                                        ('/message', message, [QOS], 'cdr'),
+                                        ('/package', package, [QOS], 'cdr')],
+               [('/ok', T0, _string('x')), ('/message', T0 + 1, _string('y')),
+                ('/package', T0 + 2, _string('z'))])
+    outcome, out, err = _replay_child([bag, '--wait', '0'])
+    assert outcome == {'status': 0, 'imported': []}, err
+    lines = err.splitlines()
+    assert len(lines) == 2 and len(err) < 600, err[:2000]
+    assert lines[0].startswith(f'{PROG}warning: skipping /message: type: std_msgs has no such '
+                               'message in the ament index here, so it cannot be published, '
+                               "got 'std_msgs/msg/Aaaa"), lines[0][:300]
+    assert lines[1].startswith(f'{PROG}warning: skipping /package: type: aaaa'), lines[1][:300]
+    assert lines[0].endswith('… (200014 characters)'), lines[0]
+    assert lines[1].endswith('… (200006 characters)'), lines[1]
+
+
 _MEMORY_CHILD = """
 import json, resource, sys, threading
 from orient_traj.ros.replay import replay

@@ -148,12 +148,15 @@ def test_metrics_table_is_what_compare_measures(tmp_path):
     from orient_traj import compare
     table = re.search(r'^\| method \| path_angle .*?(?=\n\n)', README,
                       re.MULTILINE | re.DOTALL).group(0)
-    rows = [line.strip('|').split('|') for line in table.splitlines()[2:]]
+    header, _, *lines = [[cell.strip() for cell in line.strip('|').split('|')]
+                         for line in table.splitlines()]
+    # Every metric compare measures, in its order, each checked by its name.
+    assert header[1:] == list(compare.METRIC_COLUMNS[1:]), header
     made = compare.compare_case('euler_WUW(0, 0, 0)', 'euler_WUW(0, 2.3562, -pi/2)',
                                 tmp_path, duration=2.0, rate=50.0)
     measured = {row['method']: row for row in made['rows']}
-    for method, *cells in rows:
-        row = measured[method.strip()]
-        for column, cell in zip(compare.METRIC_COLUMNS[1:], cells):
+    for method, *cells in lines:
+        row = measured[method]
+        for column, cell in zip(header[1:], cells):
             assert float(cell) == pytest.approx(row[column], rel=1e-5, abs=1e-12), \
                 (method, column)

@@ -17,7 +17,7 @@ from mcap.exceptions import McapError
 import numpy as np
 from orient_traj.bag.decode import ORIENTATION_TYPE, stamped_values, TWIST_TYPE, Undecodable
 from orient_traj.bag.reader import BagReader, MAGIC
-from orient_traj.errors import OrientationError
+from orient_traj.errors import OrientationError, printable
 from orient_traj.rotations.kinds import QUATERNION_NORM_LIMIT
 from orient_traj.rotations.quaternion import (
     quaternion_conjugate, quaternion_multiply, sign_continuous)
@@ -65,10 +65,11 @@ def shown_name(name):
     """
     Return a name from a file (a topic, a file name) as it may be shown: printable, short.
 
-    Characters that are not printable (newlines among them) become ``?``, and a name longer
-    than ``MAX_SHOWN_NAME`` is cut with ``…``, so that titles and one-line errors stay so.
+    Characters that are not printable (newlines among them) are escaped as everywhere else
+    (:func:`orient_traj.errors.printable`), and a name longer than ``MAX_SHOWN_NAME`` is cut
+    with ``…``, so that titles and one-line errors stay so.
     """
-    text = ''.join(c if c.isprintable() else '?' for c in str(name)[:MAX_SHOWN_NAME + 1])
+    text = printable(str(name)[:MAX_SHOWN_NAME + 1])
     return text if len(text) <= MAX_SHOWN_NAME else text[:MAX_SHOWN_NAME - 1] + '…'
 
 

@@ -24,6 +24,8 @@ EXTRAS = {
         'hypothesis==6.170.40',
         'scipy==1.17.1',
         'numpy-quaternion==2024.0.13',
+        # The 1-D time-optimal (jerk-limited) motion: the oracle of the least-time profiles.
+        'ruckig==0.19.4',
         'rosbags==0.11.9',
         'mcap-ros2-support==0.6.0',
         'ros-jazzy-ament-flake8==0.17.3',

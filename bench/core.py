@@ -3,6 +3,7 @@ Speed of the core against its peers (scipy, numpy-quaternion), printed as ratios
 
 Run: ./run bench core   (each figure is the best of several repeats, same process)
 """
+import os
 import time
 import warnings
 
@@ -10,7 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.interpolate import slerp_samples, squad_samples
 import quaternion as npq
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 
 def best(fn, repeat=7):
@@ -27,12 +28,14 @@ def row(name, ours, peer, peer_name, target):
     """Print one comparison line."""
     ratio = peer / ours
     verdict = 'ok' if ratio >= target else 'BELOW TARGET'
-    print(f'{name:<44} ours {ours * 1e3:8.2f} ms  {peer_name} {peer * 1e3:8.2f} ms  '
+    print(f'{name:<48} ours {ours * 1e3:8.2f} ms  {peer_name} {peer * 1e3:8.2f} ms  '
           f'ratio {ratio:6.2f}x (target >= {target}x) {verdict}')
 
 
 def main():
     """Run every comparison."""
+    load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
+    print(f'machine load (1, 5, 15 min): {load} on {os.cpu_count()} cores')
     rng = np.random.default_rng(7)
     keys = Rotation.random(2, random_state=3)
     q = keys.as_quat()
@@ -40,15 +43,14 @@ def main():
     s = np.linspace(0.0, 1.0, n)
 
     scipy_slerp = Slerp([0.0, 1.0], keys)
+    scipy_time = best(lambda: scipy_slerp(s).as_quat())
     ours = best(lambda: slerp_samples(q, s))
-    row('slerp, 1e6 samples (quaternions)', ours, best(lambda: scipy_slerp(s).as_quat()),
-        'scipy Slerp', 10)
+    row('slerp, 1e6 samples (quaternions)', ours, scipy_time, 'scipy Slerp', 10)
     q0, q1 = npq.from_float_array(q[:, [3, 0, 1, 2]])
     row('slerp, 1e6 samples (quaternions)', ours,
         best(lambda: npq.slerp(q0, q1, 0.0, 1.0, s)), 'numpy-quaternion', 1.5)
-    full = best(lambda: ot.plan(q[0], q[1], samples=n), repeat=3)
-    row('plan slerp, 1e6 samples (+ω, α, V, metrics)', full,
-        best(lambda: scipy_slerp(s).as_quat()), 'scipy Slerp', 1)
+    row('plan slerp, 1e6 samples (q, ω, α, j, V, metrics)',
+        best(lambda: ot.plan(q[0], q[1], samples=n), repeat=5), scipy_time, 'scipy Slerp', 5)
 
     wkeys = Rotation.random(101, random_state=5).as_quat()
     wkeys *= np.sign(np.cumprod(np.sign(np.r_[1, np.einsum(
@@ -57,8 +59,27 @@ def main():
     s2 = np.linspace(0.0, 1.0, m)
     t_in = np.linspace(0.0, 1.0, len(wkeys))
     wq = npq.from_float_array(wkeys[:, [3, 0, 1, 2]])
-    row('squad, 100 segments, 2e5 samples', best(lambda: squad_samples(wkeys, s2)),
-        best(lambda: npq.squad(wq, t_in, s2)), 'numpy-quaternion', 1)
+    npq_time = best(lambda: npq.squad(wq, t_in, s2))
+    row('squad, 100 segments, 2e5 samples', best(lambda: squad_samples(wkeys, s2)), npq_time,
+        'numpy-quaternion', 1)
+    waypoints = list(wkeys[1:-1])
+    row('plan squad, 100 segments, 2e5 samples (all)',
+        best(lambda: ot.plan(wkeys[0], wkeys[-1], waypoints=waypoints, method='squad',
+                             samples=m)), npq_time, 'numpy-quaternion', 1)
+
+    # spline: C² through 101 keys (100 segments), with q, ω, α (and our jerk, V, metrics).
+    def scipy_spline():
+        spline = RotationSpline(t_in, Rotation.from_quat(wkeys))
+        return spline(s2).as_quat(), spline(s2, 1), spline(s2, 2)
+
+    row('plan spline, 100 segments, 2e5 samples (everything)',
+        best(lambda: ot.plan(wkeys[0], wkeys[-1], waypoints=waypoints, method='spline',
+                             samples=m), repeat=5),
+        best(scipy_spline, repeat=5), 'scipy RotationSpline', 2)
+
+    # The primitive a retarget calls: from a moving state to a goal, least time within
+    # ω/α/jerk limits, at 1 kHz; the p99 of one call over random states and goals.
+    print(moving_start(rng))
 
     angles = rng.uniform(-np.pi, np.pi, (n, 3))
     angles[:, 1] = rng.uniform(0, np.pi, n)
@@ -68,6 +89,29 @@ def main():
             best(lambda: ot.from_quaternion(ot.to_quaternion('euler_ZXZ', angles), 'matrix'),
                  repeat=3),
             best(lambda: Rotation.from_euler('ZXZ', angles).as_matrix(), repeat=3), 'scipy', 1)
+
+
+def moving_start(rng, calls=400):
+    """Time one least-time `plan` from a moving start over random cases: p50, p99, max."""
+    arm = {'max_velocity': 3.0, 'max_acceleration': 10.0, 'max_jerk': 50.0}
+    goals = Rotation.random(calls, random_state=11).as_quat()
+    omega = rng.normal(size=(calls, 3))
+    omega *= (rng.uniform(0, 2.5, calls) / np.linalg.norm(omega, axis=1))[:, None]
+    alpha = rng.normal(size=(calls, 3))
+    alpha *= (rng.uniform(0, 6, calls) / np.linalg.norm(alpha, axis=1))[:, None]
+    start = np.array([0.0, 0.0, 0.0, 1.0])
+    times, samples = [], []
+    for goal, w0, a0 in zip(goals, omega, alpha):
+        begin = time.perf_counter()
+        traj = ot.plan(start, goal, method='spline', duration=None, rate=1000.0,
+                       initial_velocity=w0, initial_acceleration=a0, **arm)
+        times.append(time.perf_counter() - begin)
+        samples.append(len(traj))
+    p50, p99, top = np.percentile(times, [50, 99, 100]) * 1e3
+    verdict = 'ok' if p99 <= 2.0 else 'ABOVE TARGET'
+    return (f'{"plan spline from a moving start, least time, 1 kHz":<44} p50 {p50:.2f} ms  '
+            f'p99 {p99:.2f} ms  max {top:.2f} ms over {calls} calls '
+            f'({int(np.median(samples))} samples median) (target p99 <= 2 ms) {verdict}')
 
 
 if __name__ == '__main__':

@@ -9,22 +9,25 @@ import os
 
 from orient_traj import plot
 from orient_traj.errors import fail, OrientationError
-from orient_traj.trajectory import METHODS, plan, sample_times
+from orient_traj.trajectory import LIMITS, METHODS, plan, sample_times
 
 METRIC_COLUMNS = ('method', 'path_angle', 'speed_spread', 'max_angular_velocity',
-                  'max_angular_acceleration', 'max_angular_jerk', 'orthonormality_defect')
+                  'max_angular_acceleration', 'max_angular_jerk', 'orthonormality_defect',
+                  'duration')
 METRIC_UNITS = {'path_angle': 'rad', 'speed_spread': 'max/min of V over interior samples',
                 'max_angular_velocity': 'rad/s', 'max_angular_acceleration': 'rad/s²',
                 'max_angular_jerk': 'rad/s³',
-                'orthonormality_defect': '‖MᵀM − I‖ (Frobenius) of the raw lin_matrix M'}
+                'orthonormality_defect': '‖MᵀM − I‖ (Frobenius) of the raw lin_matrix M',
+                'duration': 's (with duration 0 and a rate: each method its own least time)'}
 # compare plans and draws every method: the samples of each.
 MAX_COMPARE_SAMPLES = 100_000
 
 
 def metrics_row(method, trajectory):
-    """Return one row of the metrics table: ``method`` and the metrics of ``trajectory``."""
-    return {'method': method,
-            **{name: float(trajectory.metrics[name]) for name in METRIC_COLUMNS[1:]}}
+    """Return one row of the metrics table: ``method``, the metrics and the duration."""
+    return {'method': method, **{name: float(trajectory.metrics[name])
+                                 for name in METRIC_COLUMNS[1:-1]},
+            'duration': float(trajectory.duration)}
 
 
 def _number(value):
@@ -48,11 +51,22 @@ def _csv_table(rows):
     return '\n'.join(lines) + '\n'
 
 
-def _case_text(start, goal, trajectory, plan_kwargs):
+def _case_text(start, goal, trajectories, plan_kwargs):
     via = plan_kwargs.get('waypoints') or ()
     parts = [f'start {start}'] + [f'via {w}' for w in via] + [f'goal {goal}']
-    return (' → '.join(str(p) for p in parts) + f'; {len(trajectory)} samples over '
-            f'{trajectory.duration:g} s, profile {trajectory.profile}')
+    first = trajectories[0]
+    if all(len(tr) == len(first) for tr in trajectories):
+        timing = f'{len(first)} samples over {first.duration:g} s'
+    else:
+        # Least time: each method takes its own duration (the table's duration column).
+        timing = f'each method in its least time at {first.rate:g} Hz'
+    return ' → '.join(str(p) for p in parts) + f'; {timing}, profile {first.profile}'
+
+
+def _check_count(count, method=None):
+    if count > MAX_COMPARE_SAMPLES:
+        fail('samples', f'compare draws every method, so at most {MAX_COMPARE_SAMPLES} '
+             'samples each', f'{method} in its least time: {count}' if method else str(count))
 
 
 def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
@@ -68,7 +82,7 @@ def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
         ``angular_rates.png`` (|ω|, |α| and |j| over time), ``metrics.md`` and
         ``metrics.csv``.
     progress : callable, optional, keyword-only
-        Called with a short line (``'planned lerp (3/5)'``) as the work goes on.
+        Called with a short line (``'planned lerp (3/6)'``) as the work goes on.
     **plan_kwargs
         Keyword arguments of :func:`orient_traj.plan` other than ``method``; without
         ``samples``, ``duration`` and ``rate``: 100 samples.
@@ -76,16 +90,17 @@ def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
     Returns
     -------
     dict
-        ``trajectories`` (method → Trajectory), ``rows`` (list of metric dicts, one per
-        method, keys ``METRIC_COLUMNS``), ``table`` (the Markdown table) and ``files``
-        (file name → path: ``compare.png``, ``angular_rates.png``, ``metrics.md``,
-        ``metrics.csv``).
+        ``trajectories`` (method → Trajectory), ``rows`` (list of dicts, one per method,
+        keys ``METRIC_COLUMNS``: the metrics and the duration), ``table`` (the Markdown
+        table) and ``files`` (file name → path: ``compare.png``, ``angular_rates.png``,
+        ``metrics.md``, ``metrics.csv``).
 
     Raises
     ------
     OrientationError
         Bad start, goal or options (from :func:`orient_traj.plan`), or more than
-        ``MAX_COMPARE_SAMPLES`` samples per method (refused before planning); also
+        ``MAX_COMPARE_SAMPLES`` samples per method (refused before planning, or a least
+        time's once it is planned); also
         :class:`~orient_traj.plot.MatplotlibMissing`, before anything is planned.
     OSError
         ``output_dir`` exists and is not a directory, or a file cannot be written.
@@ -95,24 +110,27 @@ def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
     plot.require_matplotlib()
     if all(plan_kwargs.get(k) is None for k in ('samples', 'duration', 'rate')):
         plan_kwargs['samples'] = 100
+    # The least time is known only once planned: each plan's count is checked then.
+    least = plan_kwargs.get('duration') is None and plan_kwargs.get('rate') is not None and \
+        any(plan_kwargs.get(name) is not None for name, _, _ in LIMITS)
     try:
-        count = len(sample_times(plan_kwargs.get('samples'), plan_kwargs.get('duration'),
-                                 plan_kwargs.get('rate'))[0])
+        count = 0 if least else len(sample_times(plan_kwargs.get('samples'),
+                                                 plan_kwargs.get('duration'),
+                                                 plan_kwargs.get('rate'))[0])
     except OrientationError:
         count = 0  # plan says what is wrong, in its order
-    if count > MAX_COMPARE_SAMPLES:
-        fail('samples', f'compare draws every method, so at most {MAX_COMPARE_SAMPLES} '
-             'samples each', str(count))
+    _check_count(count)
     if os.path.exists(output_dir) and not os.path.isdir(output_dir):
         raise FileExistsError(f'{output_dir}: exists and is not a directory')
     trajectories = {}
     for n, method in enumerate(METHODS, start=1):
         trajectories[method] = plan(start, goal, method=method, **plan_kwargs)
+        _check_count(len(trajectories[method]), method)
         # Said after the work, so that bad input fails before any progress line.
         say(f'planned {method} ({n}/{len(METHODS)})')
     rows = [metrics_row(method, traj) for method, traj in trajectories.items()]
     table = markdown_table(rows)
-    case = _case_text(start, goal, trajectories[METHODS[0]], plan_kwargs)
+    case = _case_text(start, goal, list(trajectories.values()), plan_kwargs)
 
     os.makedirs(output_dir, exist_ok=True)
     files = {name: os.path.join(output_dir, name) for name in

@@ -39,6 +39,8 @@ class Jet:
         for k, value in enumerate((d, dd, ddd), start=1):
             if value is None:
                 self.c[k] = 0.0
+            elif k == 1:
+                self.c[k] = value
             else:
                 np.divide(value, _FACTORIALS[k], out=self.c[k])
 
@@ -94,7 +96,10 @@ class Jet:
     __radd__ = __add__
 
     def __sub__(self, other):
-        return self + (-other if isinstance(other, Jet) else -np.asarray(other, dtype=float))
+        if isinstance(other, Jet):
+            a, b = _aligned(self, other)
+            return Jet.of(a - b)
+        return self + -np.asarray(other, dtype=float)
 
     def __rsub__(self, other):
         return (-self) + other
@@ -116,10 +121,14 @@ class Jet:
         """``g(self)`` given g's value ``f`` and derivatives ``df``, ``ddf``, ``dddf`` there."""
         x1, x2, x3 = self.c[1], self.c[2], self.c[3]
         out = np.empty_like(self.c)
+        square = x1 * x1
         out[0] = f
-        out[1] = df * x1
-        out[2] = df * x2 + 0.5 * ddf * x1 * x1
-        out[3] = df * x3 + ddf * x1 * x2 + (dddf / 6.0) * x1 * x1 * x1
+        np.multiply(df, x1, out=out[1])
+        np.multiply(df, x2, out=out[2])
+        out[2] += ddf * (0.5 * square)
+        np.multiply(df, x3, out=out[3])
+        out[3] += ddf * (x1 * x2)
+        out[3] += dddf * (square * x1 / 6.0)
         return Jet.of(out)
 
 

@@ -19,7 +19,7 @@ AXIS_STYLES = ('-', '--', '-.')
 SERIES_COLORS = ('tab:orange', 'tab:purple', 'tab:cyan', 'tab:green', 'tab:red', 'tab:brown',
                  'tab:pink', 'tab:olive', 'tab:blue', 'tab:gray')
 # Each curve its own dashes too: coinciding curves (slerp and squad) both stay visible.
-SERIES_STYLES = ('-', '--', '-.', (0, (6, 2)), ':')
+SERIES_STYLES = ('-', '--', '-.', (0, (6, 2)), ':', (0, (4, 1, 1, 1, 1, 1)))
 V_LABEL = 'V (chord between unit quaternions)'
 DPI = 100
 # A title longer than this is cut (laying out a long one takes minutes).

@@ -21,8 +21,9 @@ from orient_traj.errors import OrientationError, printable
 from orient_traj.rotations.kinds import QUATERNION_NORM_LIMIT
 from orient_traj.rotations.quaternion import (
     quaternion_conjugate, quaternion_multiply, sign_continuous)
+from orient_traj.summary import chordal_speed
 from orient_traj.timing import PROFILES
-from orient_traj.trajectory import chordal_speed, CSV_COLUMNS, METHODS
+from orient_traj.trajectory import CSV_COLUMNS, METHODS
 
 DIFFERENCED_ALPHA = 'α by differencing ω over t (numpy.gradient), not analytic'
 # What plot reads before it parses: a plan file's bytes (a `plan` csv of about 350,000 samples,

@@ -2,21 +2,22 @@
 from dataclasses import dataclass, field
 import io
 import json
+import math
 from typing import Any, Sequence
 
 import numpy as np
 import numpy.typing as npt
 
-from orient_traj import interpolate
+from orient_traj import interpolate, spline, summary
 from orient_traj.errors import fail, limit_text, shown
 from orient_traj.jet import Jet
 from orient_traj.rotations.euler import check_sequence, euler_from_quaternion
 from orient_traj.rotations.kinds import parse_kind, to_quaternion
-from orient_traj.rotations.quaternion import quaternion_conjugate, quaternion_multiply
 from orient_traj.text import format_orientation, Orientation, parse_spec
-from orient_traj.timing import accel_time, check_profile, path_parameter
+from orient_traj.timing import (
+    check_profile, fill_phases, least_phases, path_parameter, SCALE_FREE)
 
-METHODS = ('lin_euler', 'lin_matrix', 'lerp', 'slerp', 'squad')
+METHODS = ('lin_euler', 'lin_matrix', 'lerp', 'slerp', 'squad', 'spline')
 MAX_SAMPLES = 2_000_000
 MAX_WAYPOINTS = 10_000
 DEFAULT_SAMPLES = 100
@@ -26,8 +27,19 @@ MIN_DURATION = 1e-6
 MAX_DURATION = 1e6
 MIN_RATE = 1e-6
 MAX_RATE = 1e6
-# The largest max_velocity (rad/s) and max_acceleration (rad/s²), as the node's descriptors.
+# The largest limit (rad/s, rad/s², rad/s³) and start rate, as the node's descriptors.
 MAX_LIMIT = 1e9
+# The limits by keyword: what they bound, the unit, the order of the time derivative.
+LIMITS = (('max_velocity', 'rad/s', 1), ('max_acceleration', 'rad/s²', 2),
+          ('max_jerk', 'rad/s³', 3))
+# Relative tolerance of the limits.
+LIMIT_TOLERANCE = 1e-6
+# Samples of the dense evaluation that finds a path's peak rates for the least time.
+DENSE_SAMPLES = 4097
+# The share of each limit the search for a moving start's least time keeps clear of.
+SEARCH_MARGIN = 3e-4
+# A path that turns less than this (rad) does not move: its least time is one period.
+NO_TURN = 1e-12
 CSV_COLUMNS = ('t', 'qx', 'qy', 'qz', 'qw', 'wx', 'wy', 'wz', 'speed')
 
 
@@ -247,37 +259,13 @@ def _euler_keys(keys, seq):
                      else euler_from_quaternion(seq, k.quaternion) for k in keys])
 
 
-def _segment_angles(keys):
-    rel = quaternion_multiply(quaternion_conjugate(keys[:-1]), keys[1:])
-    return 2 * np.arctan2(np.linalg.norm(rel[:, :3], axis=-1), np.abs(rel[:, 3]))
-
-
-def _norms(a):
-    return np.sqrt(np.einsum('ij,ij->i', a, a))
-
-
-def chordal_speed(quaternions, chords=None):
-    """Compute the paper's V per sample: mean ‖q_i − q_j‖ over its neighbours j."""
-    d = _norms(np.diff(quaternions, axis=0)) if chords is None else chords
-    if d.size == 0:
-        return np.zeros(len(quaternions))
-    return (np.concatenate([d[:1], d]) + np.concatenate([d, d[-1:]])) / 2
-
-
-def _spread(speed):
-    inner = speed[1:-1] if len(speed) > 2 else speed
-    top, bottom = float(inner.max()), float(inner.min())
-    if top <= 1e-12:
-        return 1.0  # no motion (start = goal): a constant speed of zero
-    return top / bottom if bottom > 0 else float('inf')
-
-
 def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
          waypoints: Sequence[str | npt.ArrayLike] = (), method: str = 'slerp',
          profile: str = 'linear', samples: int | None = None, duration: float | None = None,
          rate: float | None = None, euler_seq: str | None = None, orthonormalize: bool = False,
-         max_velocity: float | None = None,
-         max_acceleration: float | None = None) -> Trajectory:
+         max_velocity: float | None = None, max_acceleration: float | None = None,
+         max_jerk: float | None = None, initial_velocity: npt.ArrayLike | None = None,
+         initial_acceleration: npt.ArrayLike | None = None) -> Trajectory:
     """
     Plan an orientation trajectory from ``start`` through ``waypoints`` to ``goal``.
 
@@ -286,16 +274,19 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     start, goal : str or array_like, shape (4,)
         Orientation text (README, Orientation text) or a unit quaternion x, y, z, w.
     waypoints : sequence of str or array_like, keyword-only
-        Orientations in between; every segment gets the same share of the path.
+        Orientations in between; every segment gets the same share of the path (``spline``:
+        a share of the time in proportion to its turn angle).
     method : str, keyword-only
-        ``lin_euler``, ``lin_matrix``, ``lerp``, ``slerp`` (default) or ``squad``.
+        ``lin_euler``, ``lin_matrix``, ``lerp``, ``slerp`` (default), ``squad`` or
+        ``spline``.
     profile : str, keyword-only
-        ``linear`` (default), ``cubic``, ``quintic`` or ``trapezoidal``.
+        ``linear`` (default), ``cubic``, ``quintic``, ``trapezoidal`` or ``scurve``.
     samples : int, optional, keyword-only
         Alone: N samples over 1 s; with ``duration``: N samples over [0, duration].
     duration : float, optional, keyword-only
         s, from ``MIN_DURATION`` (1e-6) to ``MAX_DURATION`` (1e6). With ``rate``:
-        N = round(duration·rate) + 1 samples at t_i = i/rate.
+        N = round(duration·rate) + 1 samples at t_i = i/rate. None with ``rate`` and a
+        limit: the least duration that keeps every limit set (README, Motion).
     rate : float, optional, keyword-only
         Hz, from ``MIN_RATE`` (1e-6) to ``MAX_RATE`` (1e6).
     euler_seq : str, optional, keyword-only
@@ -303,10 +294,13 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
         else ``xyz`` = rpy).
     orthonormalize : bool, keyword-only
         Project non-orthonormal matrices (det > 0) onto SO(3) instead of refusing them.
-    max_velocity, max_acceleration : float, optional, keyword-only
-        Limits on |ω| (rad/s) and |α| (rad/s²), > 0 and at most ``MAX_LIMIT`` (1e9).
-        ``trapezoidal`` is shaped by them; every profile is checked against them and refused
-        if it exceeds them.
+    max_velocity, max_acceleration, max_jerk : float, optional, keyword-only
+        Limits on ‖ω‖ (rad/s), ‖α‖ (rad/s²) and ‖j‖ (rad/s³) at every sample, > 0 and at
+        most ``MAX_LIMIT`` (1e9), for every method and profile. ``trapezoidal`` and
+        ``scurve`` are shaped by them; a plan that exceeds one is refused.
+    initial_velocity, initial_acceleration : array_like, shape (3,), optional, keyword-only
+        ω (rad/s) and α (rad/s²) of the first sample, parent frame (default rest). Only
+        ``spline`` starts moving, timed as a whole (profile ``linear``).
 
     Returns
     -------
@@ -329,77 +323,389 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     if euler_seq:
         # Checked whatever the method, so that a mistyped sequence is never silently unused.
         _euler_sequence((), euler_seq)
-    v_max = None if max_velocity is None else _positive('max_velocity', max_velocity,
-                                                        high=MAX_LIMIT, unit='rad/s')
-    a_max = None if max_acceleration is None else _positive('max_acceleration',
-                                                            max_acceleration,
-                                                            high=MAX_LIMIT, unit='rad/s²')
-    t, span, rate = sample_times(samples, duration, rate)
+    limits = {name: None if value is None else _positive(name, value, high=MAX_LIMIT, unit=unit)
+              for (name, unit, _), value in zip(LIMITS, (max_velocity, max_acceleration,
+                                                         max_jerk))}
+    state = _start_state(method, profile, limits, initial_velocity, initial_acceleration)
+    least = duration is None and rate is not None and any(v is not None for v in limits.values())
+    if least:
+        # Checked first, so that a bad rate is named as such (not as a duration).
+        _positive('rate', rate, MIN_RATE, MAX_RATE, 'Hz')
+        if samples is not None:
+            fail('samples', 'give samples with duration, or duration with rate, not samples '
+                 'with rate', f'samples={samples!r}, rate={rate!r}')
     keys = parse_keys(start, goal, waypoints, orthonormalize)
     quats = interpolate.shortest_path(np.array([k.quaternion for k in keys]))
-    segments = len(keys) - 1
+    kept = _distinct(quats) if method == 'spline' else np.arange(len(quats))
+    quats = quats[kept]
+    seq = _euler_sequence(keys, euler_seq) if method == 'lin_euler' else None
+    path = _Path(method, profile, quats, keys, seq, limits, state)
 
-    ta = None
-    if profile == 'trapezoidal':
-        reach = segments * float(_segment_angles(quats).max())
-        ta = accel_time(span, None if v_max is None or reach == 0 else v_max / reach,
-                        None if a_max is None or reach == 0 else a_max / reach)
-        if ta is None:
-            fail('max_velocity' if v_max is not None else 'max_acceleration',
-                 'limits too low to turn the path in the duration',
-                 f'{reach:.4g} rad in {span:.4g} s with max_velocity={v_max}, '
-                 f'max_acceleration={a_max}')
-    s, ds, dds, ddds = path_parameter(t, span, profile, ta)
-    seg, local = interpolate.segments(segments, s)
-    h = Jet(local, ds * segments, dds * segments, ddds * segments)
-
-    seq = defect = det = None
-    if method == 'lin_matrix':
-        q, omega, alpha, jerk, defect, det = interpolate.lin_matrix(quats, seg, h)
-    elif method == 'slerp':
-        q, omega, alpha, jerk = interpolate.slerp_kinematics(quats, seg, h)
+    if least:
+        bound = path.least_bound()
+        if bound > MAX_DURATION:
+            fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s',
+                 f'at least {bound:.3g} s with ' + ', '.join(
+                     f'{name}={value:g}' for name, value in limits.items() if value is not None))
+        span, phases = path.least_time(rate)
+        if span > MAX_DURATION or span * rate >= MAX_SAMPLES:
+            fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s and '
+                 f'{MAX_SAMPLES} samples', f'{span:.6g} s at {rate:g} Hz (raise the limits or '
+                 'lower the rate)')
+        t, span, rate = sample_times(None, span, rate)
     else:
-        if method == 'lin_euler':
-            seq = _euler_sequence(keys, euler_seq)
-            qj = interpolate.lin_euler(_euler_keys(keys, seq), seq, seg, h)
-        else:
-            qj = getattr(interpolate, method)(quats, seg, h)
-        q, omega, alpha, jerk = interpolate.kinematics(qj)
-    q /= _norms(q)[:, None]
-
-    pos = np.array([k.position for k in keys])
-    # The weighted mean, clipped to its ends: finite whatever finite positions the keys have
-    # (a + h·(b − a) overflows for a = −b = 1e308).
-    a, b = pos[seg], pos[seg + 1]
-    with np.errstate(over='ignore'):
-        positions = np.clip((1 - h.v[:, None]) * a + h.v[:, None] * b, np.minimum(a, b),
-                            np.maximum(a, b))
-    chords = _norms(np.diff(q, axis=0))
-    speed = chordal_speed(q, chords)
-    w_norm = _norms(omega)
-    a_norm = _norms(alpha)
-    j_norm = _norms(jerk)
-    metrics = {
-        # Unit quaternions θ apart (as rotations) are 2·sin(θ/4) apart as 4-vectors.
-        'path_angle': float(4 * np.arcsin(np.minimum(chords / 2, 1.0)).sum()),
-        'direct_angle': float(_segment_angles(quats[[0, -1]])[0]),
-        'max_angular_velocity': float(w_norm.max()),
-        'max_angular_acceleration': float(a_norm.max()),
-        'max_angular_jerk': float(j_norm.max()),
-        'speed_spread': _spread(speed),
-        'orthonormality_defect': float(defect.max()) if defect is not None else 0.0,
-    }
-    _check_limit('max_velocity', v_max, metrics['max_angular_velocity'], 'rad/s', profile)
-    _check_limit('max_acceleration', a_max, metrics['max_angular_acceleration'], 'rad/s²',
-                 profile)
+        t, span, rate = sample_times(samples, duration, rate)
+        phases = path.phases(span)
+    for _ in range(8):
+        q, omega, alpha, jerk, defect, det, seg, local = path.sample(t, span, phases)
+        peaks = path.peaks(omega, alpha, jerk)
+        if not least:
+            break
+        # The dense search can miss a peak between its samples by a hair: stretch until
+        # the samples themselves keep the limits (each pass scales every rate down).
+        stretch = path.overshoot(peaks)
+        if stretch <= 1:
+            break
+        t, span, rate = sample_times(None, _on_grid(span * stretch * (1 + 1e-9), rate), rate)
+        phases = None if phases is None else phases.scaled(span)
+    q /= summary.norms(q)[:, None]
+    key_positions = np.array([keys[i].position for i in kept])
+    if (key_positions == key_positions[0]).all():
+        # Keys without translations (every kind but a 4×4 matrix): one point throughout.
+        positions = np.repeat(key_positions[:1], len(t), axis=0)
+    else:
+        positions = summary.positions(key_positions, seg, local)
+    speed, metrics = summary.summarize(quats, q, omega, alpha, jerk, defect, peaks)
+    for name, unit, _ in LIMITS:
+        key = name.replace('max_', 'max_angular_')
+        _check_limit(name, limits[name], metrics[key], unit, method, profile, least)
     return Trajectory(t=t, quaternions=q, angular_velocity=omega, angular_acceleration=alpha,
                       angular_jerk=jerk, speed=speed, positions=positions, keys=quats,
                       method=method, profile=profile, duration=span, rate=rate, euler_seq=seq,
                       matrix_defect=defect, matrix_det=det, metrics=metrics)
 
 
-def _check_limit(name, limit, peak, unit, profile):
-    if limit is not None and peak > limit * (1 + 1e-6):
+def _vector(name, value):
+    """Return ``value`` as a finite (3,) float array, else raise OrientationError."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        fail(name, 'must be three numbers x, y, z', shown(value))
+    if array.shape != (3,):
+        fail(name, 'must be three numbers x, y, z', f'shape {array.shape}')
+    if not np.isfinite(array).all() or np.abs(array).max() > MAX_LIMIT:
+        fail(name, f'must be finite numbers of at most {limit_text(MAX_LIMIT)} each',
+             shown(value))
+    return array
+
+
+def _start_state(method, profile, limits, velocity, acceleration):
+    """Check the start state; return (ω, α) if the plan starts moving, else None."""
+    state = []
+    for name, value, limit in (('initial_velocity', velocity, 'max_velocity'),
+                               ('initial_acceleration', acceleration, 'max_acceleration')):
+        vector = np.zeros(3) if value is None else _vector(name, value)
+        norm = float(np.linalg.norm(vector))
+        bound = limits[limit]
+        if bound is not None and norm > bound * (1 + LIMIT_TOLERANCE):
+            fail(name, f'must be within {limit}={bound:g}', f'|{name}| = {norm:.6g}')
+        state.append(vector)
+    if not (state[0].any() or state[1].any()):
+        return None
+    name = 'initial_velocity' if state[0].any() else 'initial_acceleration'
+    if method != 'spline':
+        fail(name, 'only method spline starts moving', f'method {method}')
+    if profile != 'linear':
+        fail('profile', 'a moving start is timed as a whole: use profile linear',
+             shown(profile))
+    return state[0], state[1]
+
+
+def _distinct(quats):
+    """
+    Index the keys a spline goes through: none that repeats the one kept before it.
+
+    A segment of no turn would take no time; the goal is always kept (in place of a key
+    it repeats), the start too.
+    """
+    if len(quats) == 2:
+        return np.arange(2)
+    kept = [0]
+    for i in range(1, len(quats)):
+        if summary.segment_angles(quats[[kept[-1], i]])[0] > NO_TURN:
+            kept.append(i)
+        elif i == len(quats) - 1:
+            if len(kept) > 1:
+                kept[-1] = i
+            else:
+                kept.append(i)
+    return np.array(kept)
+
+
+def _on_grid(span, rate):
+    """Round ``span`` up to a whole number of sample periods at ``rate``."""
+    return max(1, math.ceil(span * rate * (1 - 1e-12))) / rate
+
+
+class _Path:
+    """One plan's keys and method, sampled at any times, timed by its profile and limits."""
+
+    def __init__(self, method, profile, quats, keys, seq, limits, state):
+        self.method, self.profile, self.quats, self.limits = method, profile, quats, limits
+        self.state = state
+        self.angles = _euler_keys(keys, seq) if method == 'lin_euler' else None
+        self.seq = seq
+        turns = summary.segment_angles(quats)
+        self.segments = len(quats) - 1
+        # An upper bound of |ω|/ṡ for a piecewise slerp (each segment turns its angle in its
+        # share of s), the scale of the profile's limits on s; the sampled peaks judge.
+        self.reach = float(turns.sum()) if method == 'spline' else \
+            self.segments * float(turns.max())
+        self.spline = None
+        self._prepared = None
+        if method == 'spline' and state is None:
+            self.spline = spline.Spline(quats, 1.0)
+
+    def scaled_limits(self):
+        """
+        Scale the limits to s's derivatives: each rate limit over the path's reach.
+
+        Never 0 (a limit of 5e-324 over a turn of π underflows), so that every time the
+        profiles derive from them is finite or refused as too long.
+        """
+        return [None if self.limits[name] is None or self.reach <= NO_TURN else
+                max(self.limits[name] / self.reach, 1e-300) for name, _, _ in LIMITS]
+
+    def phases(self, span):
+        """Find the phases of a trapezoidal or scurve profile over ``span``, within the limits."""
+        if self.profile in SCALE_FREE or self.state is not None:
+            return None
+        phases = fill_phases(self.profile, span, *self.scaled_limits())
+        if phases is None:
+            # Name the limit that binds: the one whose least time, alone, is the longest.
+            alone: dict[str, float] = {}
+            for k, ((name, _, _), scaled) in enumerate(zip(LIMITS, self.scaled_limits())):
+                if scaled is None:
+                    continue
+                if k == 0:
+                    # A cruise at the limit all the way: 1/v, the least a velocity allows.
+                    alone[name] = 1 / scaled
+                else:
+                    one: list[float | None] = [None, None, None]
+                    one[k] = scaled
+                    best = least_phases(self.profile, *one)
+                    alone[name] = best.duration if best is not None else 0.0
+            name = max(alone, key=lambda n: alone[n])
+            units = {n: u for n, u, _ in LIMITS}
+            if alone[name] > span:
+                why = f'{name}={self.limits[name]:g} {units[name]} alone needs ' \
+                    f'{alone[name]:.4g} s'
+            else:
+                why = ' and '.join(f'{n}={self.limits[n]:g} {units[n]}' for n in alone) + \
+                    ' together need longer'
+            fail(name, 'limits too low to turn the path in the duration',
+                 f'{self.reach:.4g} rad in {span:.4g} s: {why} (lengthen the duration, or '
+                 'ask for the least time)')
+        return phases
+
+    def sample(self, t, span, phases):
+        """Sample the path at times ``t`` of a plan over ``span``."""
+        if self.state is not None:
+            moving = spline.Spline(self.quats, span, prepared=self._chart())
+            seg, x = moving.locate(t)
+            q, omega, alpha, jerk = moving.sample(t)
+            h = np.diff(moving.knots)[seg]
+            return q, omega, alpha, jerk, None, None, seg, x / h
+        s, ds, dds, ddds = path_parameter(t, span, self.profile, phases)
+        if self.spline is not None:
+            seg, x = self.spline.locate(s)
+            q, omega, alpha, jerk = self.spline.sample(s, ds, dds, ddds)
+            h = np.diff(self.spline.knots)[seg]
+            local = np.divide(x, h, out=np.zeros_like(x), where=h > 0)
+            return q, omega, alpha, jerk, None, None, seg, local
+        seg, local = interpolate.segments(self.segments, s)
+        n = self.segments
+        h = Jet(local, ds * n, dds * n, ddds * n)
+        defect = det = None
+        if self.method == 'lin_matrix':
+            q, omega, alpha, jerk, defect, det = interpolate.lin_matrix(self.quats, seg, h)
+        elif self.method == 'slerp':
+            q, omega, alpha, jerk = interpolate.slerp_kinematics(self.quats, seg, h)
+        elif self.method == 'squad':
+            q, omega, alpha, jerk = interpolate.squad_kinematics(self.quats, seg, h)
+        else:
+            if self.method == 'lin_euler':
+                qj = interpolate.lin_euler(self.angles, self.seq, seg, h)
+            else:
+                qj = getattr(interpolate, self.method)(self.quats, seg, h)
+            q, omega, alpha, jerk = interpolate.kinematics(qj)
+        return q, omega, alpha, jerk, defect, det, seg, local
+
+    def peaks(self, omega, alpha, jerk):
+        """Find the largest ‖ω‖, ‖α‖, ‖j‖ of samples."""
+        return [summary.peak_norm(x) for x in (omega, alpha, jerk)]
+
+    def overshoot(self, peaks):
+        """Find the stretch of time that brings every peak within its limit (1: none needed)."""
+        stretch = 1.0
+        for (name, _, order), peak in zip(LIMITS, peaks):
+            limit = self.limits[name]
+            if limit is not None and peak > limit * (1 + LIMIT_TOLERANCE / 2):
+                stretch = max(stretch, (peak / limit) ** (1 / order))
+        return stretch
+
+    def least_bound(self):
+        """
+        Return a duration no plan of this turn can beat within the limits, s.
+
+        The direct angle θ takes at least θ/v; from rest to rest at least 2·√(θ/a) and
+        (32·θ/j)^(1/3) (the one-dimensional optima with one limit each).
+        """
+        theta = float(summary.segment_angles(self.quats[[0, -1]])[0])
+        bounds = [0.0]
+        v, a, j = (self.limits[name] for name, _, _ in LIMITS)
+        with np.errstate(over='ignore'):
+            if v is not None:
+                bounds.append(theta / v)
+            if self.state is None and a is not None:
+                bounds.append(2 * math.sqrt(theta / a))
+            if self.state is None and j is not None:
+                bounds.append((32 * theta / j) ** (1 / 3))
+        return max(bounds)
+
+    def least_time(self, rate):
+        """Find the least duration on the grid of ``rate`` within the limits, and its phases."""
+        if self.state is not None:
+            return _on_grid(self._moving_least(), rate), None
+        if self.profile in SCALE_FREE:
+            base, phases = 1.0, None
+        else:
+            # A path of no turn takes the shape of unit limits (whichever are set).
+            phases = least_phases(self.profile, *self.scaled_limits()) \
+                if self.reach > NO_TURN else least_phases(
+                    self.profile, *(None if self.limits[n] is None else 1.0
+                                    for n, _, _ in LIMITS))
+            if phases is None:
+                need = 'max_acceleration' if self.profile == 'trapezoidal' else \
+                    'max_acceleration or max_jerk'
+                fail('duration', f'least time with profile {self.profile} needs {need}',
+                     'only ' + ', '.join(n for n, v in self.limits.items() if v is not None))
+            base = phases.duration
+        t = np.linspace(0.0, base, DENSE_SAMPLES)
+        if phases is not None:
+            # Each phase's ends (one-sided peaks sit there), just inside.
+            edges = np.array([phases.tj, phases.ta - phases.tj, phases.ta])
+            edges = np.concatenate([edges, base - edges])
+            t = np.sort(np.concatenate([t, edges * (1 - 1e-7), edges * (1 + 1e-7)]))
+            t = t[(t >= 0) & (t <= base)]
+        _, omega, alpha, jerk, *_ = self.sample(t, base, phases)
+        scale = 0.0
+        for (name, _, order), peak in zip(LIMITS, self.peaks(omega, alpha, jerk)):
+            if self.limits[name] is not None and peak > 0:
+                scale = max(scale, (peak / self.limits[name]) ** (1 / order))
+        if scale == 0 and self.reach > NO_TURN and self.profile == 'linear':
+            # linear's α and jerk are zero between its jumps: they bound nothing.
+            fail('duration', f'least time with profile {self.profile} needs max_velocity',
+                 'only ' + ', '.join(n for n, v in self.limits.items() if v is not None))
+        span = _on_grid(base * scale, rate)
+        return span, None if phases is None else phases.scaled(span)
+
+    def _moving_least(self):
+        """Find the least span (s) of a spline from the moving start, by a search over spans."""
+        velocity, acceleration = self.state
+        turn = max(self.reach, 1e-9)
+        # The start state is absorbed within the first segment, its share of the span.
+        share = float(self._first_share())
+        guesses = [1e-3]
+        stop = [(float(np.linalg.norm(velocity)), 1), (float(np.linalg.norm(acceleration)), 2)]
+        for (name, _, order), limit in zip(LIMITS, (self.limits[n] for n, _, _ in LIMITS)):
+            if limit is not None:
+                guesses.append(_root(turn / limit, order))
+                guesses += [_root(x / limit, order - k) / share for x, k in stop
+                            if k < order and x > 0]
+        if max(guesses) / 2 > MAX_DURATION:
+            fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s',
+                 f'about {max(guesses):.3g} s or more with ' + ', '.join(
+                     f'{n}={v:g}' for n, v in self.limits.items() if v is not None))
+        # The least time is at least about the largest guess (each a one-limit bound on
+        # it). From a moving start a longer plan is not always within the limits (the
+        # start's rate, kept longer, swings wider), so the search is for the first span that
+        # keeps them: the chart's derivatives find it roughly and cheaply, the exact rates
+        # then closely; a range without one widens, shorter first.
+        guess = max(guesses)
+        for low, high in ((guess / 2, guess * 64), (guess / 2e3, guess / 2),
+                          (guess * 64, guess * 64e3)):
+            spans = np.geomspace(max(low, MIN_DURATION), high, 24)
+            ratio = self._ratios(spans, 16, exact=False)
+            first = _first_feasible(ratio)
+            if first is None:
+                ratio = self._ratios(spans, 24)
+                first = _first_feasible(ratio)
+            if first is not None:
+                break
+        if first is not None:
+            low, high = (spans[first - 1] if first else spans[0] / 4), spans[first]
+            for _ in range(4):
+                spans = np.geomspace(low / 1.1, high * 1.1, 10)
+                ratio = self._ratios(spans, 64)
+                first = _first_feasible(ratio)
+                if first is None:
+                    low, high = high * 1.1, high * 4
+                elif first == 0:
+                    if spans[0] <= MIN_DURATION:
+                        return MIN_DURATION
+                    low, high = spans[0] / 4, spans[0]
+                else:
+                    # Between the last span that breaks a limit and the first that keeps
+                    # them, the peak/limit ratio goes nearly as a power of the span.
+                    r0, r1 = np.log(ratio[first - 1]), np.log(max(ratio[first], 1e-300))
+                    w = r0 / (r0 - r1) if r0 > r1 else 1.0
+                    return float(spans[first - 1] ** (1 - w) * spans[first] ** w)
+        fail('initial_velocity', 'no plan from this start state keeps the limits',
+             f'|initial_velocity| = {np.linalg.norm(velocity):.6g}, '
+             f'|initial_acceleration| = {np.linalg.norm(acceleration):.6g}')
+
+    def _chart(self):
+        """Return what every span of the moving start's spline shares (made once)."""
+        if self._prepared is None:
+            self._prepared = spline.prepare(self.quats, *self.state)
+        return self._prepared
+
+    def _first_share(self):
+        """Return the first segment's share of a spline's span."""
+        return self._chart()[1][1]
+
+    def _ratios(self, spans, count, exact=True):
+        """
+        Find the largest peak/limit of each span, on ``count`` samples a segment.
+
+        With a margin for the peaks between the samples, which the plan checks after;
+        ``exact`` False: the chart's estimate (:func:`~orient_traj.spline.peaks`).
+        """
+        velocity, acceleration = self.state
+        top = spline.peaks(self.quats, spans, velocity, acceleration, count, exact,
+                           self._chart())
+        ratio = np.zeros(len(spans))
+        for k, (name, _, _) in enumerate(LIMITS):
+            if self.limits[name] is not None:
+                ratio = np.maximum(ratio, top[:, k] / (self.limits[name] * (1 - SEARCH_MARGIN)))
+        return ratio
+
+
+def _root(x, order):
+    """x^(1/order) for x >= 0, inf where x overflows (a limit of 5e-324)."""
+    return x ** (1 / order) if math.isfinite(x) else math.inf
+
+
+def _first_feasible(ratio):
+    """Index of the first ratio at most 1, or None."""
+    good = np.flatnonzero(ratio <= 1)
+    return int(good[0]) if len(good) else None
+
+
+def _check_limit(name, limit, peak, unit, method, profile, least):
+    if limit is not None and peak > limit * (1 + LIMIT_TOLERANCE):
+        change = 'lengthen the duration, or ask for the least time' if not least else \
+            'raise the limit'
         fail(name, f'the plan must stay within {limit:g} {unit}',
-             f'profile {profile} peaks at {peak:.4g} {unit} (lengthen duration or use '
-             'profile trapezoidal)')
+             f'{method} with profile {profile} peaks at {peak:.6g} {unit} ({change})')

@@ -1,6 +1,7 @@
 """Helpers shared by several test modules: a batch of CLI runs, a bag recorded by the node."""
 import contextlib
 import json
+import math
 import os
 import pathlib
 import shutil
@@ -135,3 +136,26 @@ def parameter_request():
     request = GetPlan.Request()
     request.start.pose.orientation.w = request.goal.pose.orientation.w = 0.0
     return request
+
+
+def ruckig_motion(distance, velocity=math.inf, acceleration=math.inf, jerk=math.inf):
+    """Return ruckig's time-optimal rest-to-rest motion over `distance` in one dimension."""
+    import ruckig
+    inp = ruckig.InputParameter(1)
+    inp.current_position, inp.target_position = [0.0], [distance]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [velocity], [acceleration], [jerk]
+    motion = ruckig.Trajectory(1)
+    assert ruckig.Ruckig(1).calculate(inp, motion) == ruckig.Result.Working
+    return motion
+
+
+def call_service(client, srv_type, name, request, timeout=20.0):
+    """Call service `name` of type `srv_type` from node `client` (spun elsewhere); the answer."""
+    service = client.create_client(srv_type, name)
+    try:
+        wait(service.service_is_ready, name, timeout)
+        future = service.call_async(request)
+        wait(future.done, f'the answer of {name}', timeout)
+        return future.result()
+    finally:
+        client.destroy_client(service)

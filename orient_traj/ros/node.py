@@ -101,7 +101,7 @@ class OrientTrajNode(parameters.Gate, Node):
         try:
             parameters.declare(self, shared)
             try:
-                _, notes = parameters.plan(self.values())
+                traj, notes = parameters.plan(self.values())
             except ot.OrientationError as err:
                 raise StartupError(f'invalid parameters: {err}') from None
         except BaseException:
@@ -109,6 +109,9 @@ class OrientTrajNode(parameters.Gate, Node):
             # answer for orient_traj no more.
             super().destroy_node()
             raise
+        # What the ready line says: duration 0 is the least time, known once planned.
+        planned = traj.duration
+        del traj
         self._note(notes)
         self.add_pre_set_parameters_callback(parameters.coerced)
         self.add_on_set_parameters_callback(
@@ -143,9 +146,10 @@ class OrientTrajNode(parameters.Gate, Node):
         values = self.values()
         for line in said:
             self.get_logger().info(line)
+        length = f'{planned:g} s' + (' (least time)' if values['duration'] == 0 else '')
         self.get_logger().info(
             f'ready: {values["method"]}/{values["profile"]} from {clip(values["start"])}'
-            f' to {clip(values["goal"])}, {values["duration"]:g} s at '
+            f' to {clip(values["goal"])}, {length} at '
             f'{values["rate"]:g} Hz, mode {values["mode"]}'
             + ('' if values['autostart'] else '; call ~/start to stream'))
         policy = realtime.describe()

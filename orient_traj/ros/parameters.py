@@ -52,6 +52,11 @@ def _words(words):
     return 'one of ' + ', '.join(words)
 
 
+def _limit_text(what, unit):
+    return (f'Bound on the norm of {what} in {unit} at every sample, for every method and '
+            'profile: a plan that exceeds it is refused (0: unset)')
+
+
 # name -> (default, type, description, additional constraints, floating point range)
 SPECS = {
     'start': ('euler_WUW(0, 0, 0)', _STRING,
@@ -65,8 +70,9 @@ SPECS = {
     'method': ('slerp', _STRING, 'Interpolation method', _words(ot.METHODS), None),
     'profile': ('linear', _STRING, 'Time scaling of the path parameter',
                 _words(ot.PROFILES), None),
-    'duration': (3.0, _DOUBLE, 'Run length in seconds: round(duration*rate)+1 samples',
-                 'seconds, > 0', _range(MAX_DURATION)),
+    'duration': (3.0, _DOUBLE, 'Run length in seconds: round(duration*rate)+1 samples; 0: the '
+                 'least time that keeps max_velocity, max_acceleration and max_jerk',
+                 'seconds, > 0, or 0 (least time) with a limit set', _range(MAX_DURATION)),
     'rate': (100.0, _DOUBLE, 'Streaming rate in Hz: sample i at run start + i/rate',
              'Hz, > 0', _range(MAX_RATE)),
     'frame_id': ('world', _STRING, 'header.frame_id of every message (the parent frame)',
@@ -78,10 +84,12 @@ SPECS = {
                   'default)', 'empty or 3 axis letters, e.g. ZXZ or xyz', None),
     'orthonormalize': (False, _BOOL, 'Project non-orthonormal matrices (det > 0) onto SO(3) '
                        'instead of refusing them', '', None),
-    'max_velocity': (0.0, _DOUBLE, 'Angular speed limit of the trapezoidal profile in rad/s '
-                     '(0: unset)', 'rad/s, >= 0', _range(MAX_LIMIT)),
-    'max_acceleration': (0.0, _DOUBLE, 'Angular acceleration limit of the trapezoidal profile '
-                         'in rad/s^2 (0: unset)', 'rad/s^2, >= 0', _range(MAX_LIMIT)),
+    'max_velocity': (0.0, _DOUBLE, _limit_text('the angular velocity', 'rad/s'),
+                     'rad/s, >= 0', _range(MAX_LIMIT)),
+    'max_acceleration': (0.0, _DOUBLE, _limit_text('the angular acceleration', 'rad/s^2'),
+                         'rad/s^2, >= 0', _range(MAX_LIMIT)),
+    'max_jerk': (0.0, _DOUBLE, _limit_text('the angular jerk', 'rad/s^3'), 'rad/s^3, >= 0',
+                 _range(MAX_LIMIT)),
     'record_dir': ('', _STRING, 'Directory each run is recorded into as a bag directory '
                    '<record_dir>/<run name>/ (empty: off; ~ is expanded)',
                    f'path of at most {MAX_PATH} bytes, or empty', None),
@@ -89,6 +97,7 @@ SPECS = {
 
 NAMES = tuple(SPECS)
 ORIENTATIONS = ('start', 'goal')
+LIMITS = ('max_velocity', 'max_acceleration', 'max_jerk')
 _TYPE_WORDS = {_STRING: 'a string', _DOUBLE: 'a double (e.g. 3.0)', _BOOL: 'a bool (true/false)',
                _STRINGS: 'a list of strings'}
 
@@ -322,9 +331,13 @@ def check(values):
         fail('mode', 'must be ' + _words(MODES), repr(values['mode']))
     if not values['frame_id'].strip():
         fail('frame_id', 'must not be empty', repr(values['frame_id']))
-    for name in ('duration', 'rate', 'max_velocity', 'max_acceleration'):
+    for name in ('duration', 'rate') + LIMITS:
         if not math.isfinite(values[name]):
             fail(name, 'must be a finite number', repr(values[name]))
+    # The core reads no duration with a rate and no limit as 1 s, not as the least time.
+    if values['duration'] == 0 and not any(values[name] for name in LIMITS):
+        fail('duration', '0 (least time) needs max_velocity, max_acceleration or max_jerk set',
+             'all three are 0')
 
 
 def plan(values, *, start=None, goal=None):
@@ -341,7 +354,8 @@ def plan(values, *, start=None, goal=None):
     Returns
     -------
     traj : orient_traj.Trajectory
-        N = round(duration*rate) + 1 samples at t_i = i/rate.
+        N = round(D*rate) + 1 samples at t_i = i/rate, where D is the `duration` parameter,
+        or if it is 0 the least time the limits allow (``traj.duration``).
     notes : list of str
         The core's warnings (a projected matrix, a gimbal lock), for the node's log.
 
@@ -361,12 +375,13 @@ def plan(values, *, start=None, goal=None):
             waypoints=tuple(values['waypoints']),
             method=values['method'],
             profile=values['profile'],
-            duration=values['duration'],
+            duration=values['duration'] or None,
             rate=values['rate'],
             euler_seq=values['euler_seq'] or None,
             orthonormalize=values['orthonormalize'],
             max_velocity=values['max_velocity'] or None,
             max_acceleration=values['max_acceleration'] or None,
+            max_jerk=values['max_jerk'] or None,
         )
     return traj, list(dict.fromkeys(str(w.message) for w in caught))
 

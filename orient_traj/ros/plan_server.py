@@ -92,6 +92,11 @@ def answer(values, request, now_ns, logger):
             if position is not None and not np.isfinite(position).all():
                 fail(name, 'position must be finite', _triple(position))
         traj, notes = parameters.plan(values, start=ends[0][0], goal=ends[1][0])
+        if len(traj) > MAX_POSES:
+            # A least-time plan (duration 0) is only counted once it is planned.
+            fail('~/plan', f'answers at most {MAX_POSES} poses (the stream takes up to '
+                 f'{ot.MAX_SAMPLES} samples)', f'the least time {traj.duration:g} s × '
+                 f'{values["rate"]:g} Hz = {len(traj)} samples')
         positions = traj.positions
         if ends[0][0] is not None or ends[1][0] is not None:
             first = positions[0] if ends[0][1] is None else ends[0][1]

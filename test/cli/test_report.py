@@ -120,6 +120,7 @@ def test_metrics_table_against_recomputed_truth(compared):
             'max_angular_velocity': np.linalg.norm(traj.angular_velocity, axis=1).max(),
             'max_angular_acceleration': np.linalg.norm(traj.angular_acceleration, axis=1).max(),
             'max_angular_jerk': np.linalg.norm(traj.angular_jerk, axis=1).max(),
+            'duration': traj.t[-1],
         }
         for name, value in truth.items():
             assert table[method][name] == pytest.approx(value, rel=1e-6, abs=1e-9), \
@@ -136,7 +137,7 @@ def test_metrics_table_against_recomputed_truth(compared):
     defect = np.linalg.norm(np.swapaxes(m, 1, 2) @ m - np.eye(3), axis=(1, 2)).max()
     assert table['lin_matrix']['orthonormality_defect'] == pytest.approx(defect, rel=1e-9)
     assert defect > 1
-    for method in ('lin_euler', 'lerp', 'slerp', 'squad'):
+    for method in ('lin_euler', 'lerp', 'slerp', 'squad', 'spline'):
         assert table[method]['orthonormality_defect'] == 0
 
 
@@ -160,7 +161,7 @@ def test_compare_command(tmp_path):
                '--via', 'rpy_deg(90, 0, 0)', '--samples', '41', '-o', str(out))
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith('| method | path_angle |')
-    assert 'planned squad (5/5)' in proc.stderr
+    assert f'planned squad (5/{len(ot.METHODS)})' in proc.stderr
     for name in ('compare.png', 'angular_rates.png', 'metrics.md', 'metrics.csv'):
         assert f'wrote {out / name}' in proc.stdout
     rows = list(csv.DictReader(io.StringIO((out / 'metrics.csv').read_text())))

@@ -29,7 +29,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import parameter_request, run_cli_batch, wait as support_wait
+from support import call_service, parameter_request, run_cli_batch, wait as support_wait
 import yaml
 
 BIN = pathlib.Path(sys.executable).parent
@@ -224,7 +224,13 @@ CASES = [
               cli={'name': '--rate', 'rule': 'invalid float value'},
               launch={'rule': 'must be a double'},
               set_parameters={'rule': 'must be a double'}),
-    parameter('zero_duration', {'duration': 0.0}, 'duration', POSITIVE, '0'),
+    # 0 asks the CLI and the node for the least time, which needs a limit.
+    parameter('zero_duration', {'duration': 0.0}, 'duration', POSITIVE, '0',
+              cli={'rule': r'0 \(least time\) needs --max-velocity', 'shown': 'no limit given'},
+              launch={'rule': r'0 \(least time\) needs max_velocity',
+                      'shown': 'all three are 0'},
+              set_parameters={'rule': r'0 \(least time\) needs max_velocity',
+                              'shown': 'all three are 0'}),
     parameter('negative_duration', {'duration': -1.0}, 'duration', POSITIVE, '-1',
               launch={'rule': RANGE}, set_parameters={'rule': RANGE}),
     parameter('nan_duration', {'duration': math.nan}, 'duration', POSITIVE, 'nan',
@@ -569,14 +575,7 @@ class Running:
             self.logs.append(msg)
 
     def call(self, srv_type, name, request):
-        client = self.client.create_client(srv_type, f'{NAMESPACE}/orient_traj/{name}')
-        try:
-            wait(client.service_is_ready, name)
-            future = client.call_async(request)
-            wait(future.done, f'the answer of {name}')
-            return future.result()
-        finally:
-            self.client.destroy_client(client)
+        return call_service(self.client, srv_type, f'{NAMESPACE}/orient_traj/{name}', request)
 
     def set_values(self, inputs):
         parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in inputs.items()]

@@ -246,7 +246,7 @@ BAD_PARAMETERS = [
     ([('start', 'quaternion(0, 0, 0, 0)')], 'start'),
     ([('goal', PAPER_MATRIX)], 'goal'),
     ([('waypoints', ['rpy(0, 0, 1)', 'rpy(1, 2)'])], 'waypoints[1]'),
-    ([('method', 'spline')], 'method'),
+    ([('method', 'bspline')], 'method'),
     ([('profile', 'jerky')], 'profile'),
     ([('mode', 'bounce')], 'mode'),
     ([('frame_id', '')], 'frame_id'),

@@ -16,6 +16,7 @@ ends is p(t) = Log(q_0*q_1)·quintic(t/h): the geodesic.
 import numpy as np
 from numpy.polynomial import polynomial as P
 
+from orient_traj.interpolate import _cross, _skew
 from orient_traj.rotations.matrix import matrix_from_quaternion
 from orient_traj.rotations.quaternion import (
     quaternion_conjugate, quaternion_log, quaternion_multiply)
@@ -30,28 +31,15 @@ SERIES_TERMS = 24
 BLOCK = 8192
 
 
-def _skew(w):
-    z = np.zeros(w.shape[:-1])
-    return np.stack([np.stack([z, -w[..., 2], w[..., 1]], -1),
-                     np.stack([w[..., 2], z, -w[..., 0]], -1),
-                     np.stack([-w[..., 1], w[..., 0], z], -1)], -2)
-
-
-def _jacobians(phi):
-    """J_r(φ) and its inverse for rotation vectors φ (..., 3) -> (..., 3, 3)."""
+def _inverse_jacobian(phi):
+    """J_r(φ)⁻¹ = I + [φ]×/2 + (1/θ² − cot(θ/2)/(2θ))·[φ]×² for rotation vectors (..., 3)."""
     theta = np.linalg.norm(phi, axis=-1)
     small = theta < _SMALL
     t = np.where(small, 1.0, theta)
-    t2 = theta * theta
-    b = np.where(small, 0.5 - t2 / 24, (1 - np.cos(t)) / (t * t))
-    c = np.where(small, 1 / 6 - t2 / 120, (t - np.sin(t)) / t ** 3)
     # 1/θ² − cot(θ/2)/(2θ): finite up to θ = π and beyond, to 2π.
-    d = np.where(small, 1 / 12 + t2 / 720, 1 / (t * t) - 1 / (2 * t * np.tan(t / 2)))
+    d = np.where(small, 1 / 12 + theta * theta / 720, 1 / (t * t) - 1 / (2 * t * np.tan(t / 2)))
     k = _skew(phi)
-    k2 = k @ k
-    eye = np.eye(3)
-    return (eye - b[..., None, None] * k + c[..., None, None] * k2,
-            eye + 0.5 * k + d[..., None, None] * k2)
+    return np.eye(3) + 0.5 * k + d[..., None, None] * (k @ k)
 
 
 def _quintic(turn, h, v0, a0, v1, a1):
@@ -175,18 +163,6 @@ def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a, b):
-    """Cross products of (3, N) vectors."""
-    out = np.empty_like(a)
-    np.multiply(a[1], b[2], out=out[0])
-    out[0] -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=out[1])
-    out[1] -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=out[2])
-    out[2] -= a[1] * b[0]
-    return out
-
-
 def _chart_kinematics(phi, d1, d2, d3):
     """
     Exp(φ(t)) in closed form: its quaternion, and ω, α, jerk in the chart's frame.
@@ -260,7 +236,7 @@ def _build(turns, fractions, spans, velocity, acceleration):
         a[:, 1:-1] = 2 * (v_out - v_in) / (h_in + h_out)
         # At a segment's end p = turn: ṗ = J_r⁻¹·ω_b, p̈ = J_r⁻¹·(α_b − J̇_r·ṗ), where J̇_r·ṗ
         # is the body α of the chart's motion with p̈ = 0 (found with a jet, exactly).
-        _, inverse = _jacobians(turns)
+        inverse = _inverse_jacobian(turns)
         v1 = np.einsum('kij,bkj->bki', inverse, v[:, 1:])
         drift = _body_alpha(np.broadcast_to(turns, v1.shape).reshape(-1, 3),
                             v1.reshape(-1, 3)).reshape(v1.shape)
@@ -366,6 +342,12 @@ class Spline:
         seg = np.clip(np.searchsorted(self.knots, u + snap, side='right') - 1, 0,
                       len(self.knots) - 2)
         return seg, u - self.knots[seg]
+
+    def where(self, u):
+        """Find each time's segment and its share of that segment's time, in [0, 1]."""
+        seg, x = self.locate(u)
+        h = np.diff(self.knots)[seg]
+        return seg, np.divide(x, h, out=np.zeros_like(x), where=h > 0)
 
     def sample(self, u, du=None, ddu=None, dddu=None):
         """

@@ -344,14 +344,11 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     if least:
         bound = path.least_bound()
         if bound > MAX_DURATION:
-            fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s',
-                 f'at least {bound:.3g} s with ' + ', '.join(
-                     f'{name}={value:g}' for name, value in limits.items() if value is not None))
+            _too_long(f'at least {bound:.3g} s with {_set_limits(limits)}')
         span, phases = path.least_time(rate)
         if span > MAX_DURATION or span * rate >= MAX_SAMPLES:
-            fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s and '
-                 f'{MAX_SAMPLES} samples', f'{span:.6g} s at {rate:g} Hz (raise the limits or '
-                 'lower the rate)')
+            _too_long(f'{span:.6g} s at {rate:g} Hz (raise the limits or lower the rate)',
+                      f' and {MAX_SAMPLES} samples')
         t, span, rate = sample_times(None, span, rate)
     else:
         t, span, rate = sample_times(samples, duration, rate)
@@ -442,6 +439,17 @@ def _distinct(quats):
     return np.array(kept)
 
 
+def _set_limits(limits):
+    """Write the limits that are set as ``name=value`` text."""
+    return ', '.join(f'{name}={value:g}' for name, value in limits.items() if value is not None)
+
+
+def _too_long(value, also=''):
+    """Refuse a least time beyond ``MAX_DURATION`` (and ``also``), shown as ``value``."""
+    fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s{also}',
+         value)
+
+
 def _on_grid(span, rate):
     """Round ``span`` up to a whole number of sample periods at ``rate``."""
     return max(1, math.ceil(span * rate * (1 - 1e-12))) / rate
@@ -511,18 +519,11 @@ class _Path:
     def sample(self, t, span, phases):
         """Sample the path at times ``t`` of a plan over ``span``."""
         if self.state is not None:
-            moving = spline.Spline(self.quats, span, prepared=self._chart())
-            seg, x = moving.locate(t)
-            q, omega, alpha, jerk = moving.sample(t)
-            h = np.diff(moving.knots)[seg]
-            return q, omega, alpha, jerk, None, None, seg, x / h
+            # Timed as a whole: the spline's own time is real time.
+            return _on_spline(spline.Spline(self.quats, span, prepared=self._chart()), t)
         s, ds, dds, ddds = path_parameter(t, span, self.profile, phases)
         if self.spline is not None:
-            seg, x = self.spline.locate(s)
-            q, omega, alpha, jerk = self.spline.sample(s, ds, dds, ddds)
-            h = np.diff(self.spline.knots)[seg]
-            local = np.divide(x, h, out=np.zeros_like(x), where=h > 0)
-            return q, omega, alpha, jerk, None, None, seg, local
+            return _on_spline(self.spline, s, ds, dds, ddds)
         seg, local = interpolate.segments(self.segments, s)
         n = self.segments
         h = Jet(local, ds * n, dds * n, ddds * n)
@@ -624,9 +625,7 @@ class _Path:
                 guesses += [_root(x / limit, order - k) / share for x, k in stop
                             if k < order and x > 0]
         if max(guesses) / 2 > MAX_DURATION:
-            fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s',
-                 f'about {max(guesses):.3g} s or more with ' + ', '.join(
-                     f'{n}={v:g}' for n, v in self.limits.items() if v is not None))
+            _too_long(f'about {max(guesses):.3g} s or more with {_set_limits(self.limits)}')
         # The least time is at least about the largest guess (each a one-limit bound on
         # it). From a moving start a longer plan is not always within the limits (the
         # start's rate, kept longer, swings wider), so the search is for the first span that
@@ -690,6 +689,12 @@ class _Path:
             if self.limits[name] is not None:
                 ratio = np.maximum(ratio, top[:, k] / (self.limits[name] * (1 - SEARCH_MARGIN)))
         return ratio
+
+
+def _on_spline(curve, u, *rates):
+    """Sample a :class:`~orient_traj.spline.Spline` as :meth:`_Path.sample` returns it."""
+    seg, local = curve.where(u)
+    return (*curve.sample(u, *rates), None, None, seg, local)
 
 
 def _root(x, order):

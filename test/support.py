@@ -159,3 +159,66 @@ def call_service(client, srv_type, name, request, timeout=20.0):
         return future.result()
     finally:
         client.destroy_client(service)
+
+
+class InProcess:
+    """
+    A node spun in this process, and a client node that keeps one of its topics raw.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node under test, spun by a multi-threaded executor of 3 threads.
+    client_name : str
+        The client node's name; it has its own single-threaded executor.
+    msg_type, topic, qos :
+        The topic whose serialized messages go to `raw` (under `lock`).
+    namespace : str
+        The node's namespace: `call` names services below ``<namespace>/orient_traj/``.
+    extra : sequence of tuple
+        More ``create_subscription`` arguments for the client, made before spinning.
+    timeout : float
+        How long discovery and each service call may take, s.
+
+    """
+
+    def __init__(self, node, client_name, msg_type, topic, qos, namespace, extra=(),
+                 timeout=20.0):
+        import threading
+
+        import rclpy
+        from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+        from orient_traj.ros.spinning import Spinner
+        self.node = node
+        self.namespace = namespace
+        self.timeout = timeout
+        self.client = rclpy.create_node(client_name)
+        self.raw = []
+        self.lock = threading.Lock()
+        self.subscription = self.client.create_subscription(msg_type, topic, self._keep, qos,
+                                                            raw=True)
+        for args in extra:
+            self.client.create_subscription(*args)
+        executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
+        executors[0].add_node(self.node)
+        executors[1].add_node(self.client)
+        self.spinners = [Spinner(e) for e in executors]
+        wait(lambda: self.subscription.get_publisher_count() > 0, 'discovery', timeout)
+
+    def _keep(self, data):
+        with self.lock:
+            self.raw.append(data)
+
+    def call(self, srv_type, name, request):
+        """Call the node's service `name`; return the answer."""
+        return call_service(self.client, srv_type, f'{self.namespace}/orient_traj/{name}',
+                            request, self.timeout)
+
+    def close(self):
+        """Stop the spinning, then destroy both nodes."""
+        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
+        for spinner in self.spinners:
+            spinner.stop()
+        self.node.destroy_node()
+        self.client.destroy_node()

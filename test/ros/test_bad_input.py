@@ -18,18 +18,16 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.ros.node import OrientTrajNode
-from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 import rclpy
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import call_service, parameter_request, run_cli_batch, wait as support_wait
+from support import InProcess, parameter_request, run_cli_batch, wait as support_wait
 import yaml
 
 BIN = pathlib.Path(sys.executable).parent
@@ -545,37 +543,21 @@ def test_params_file_kind_list_mistakes_are_refused_in_one_line(form, tmp_path):
 
 # ---------------------------------------------------------------- the running node
 
-class Running:
+class Running(InProcess):
     """The node in-process at 100 Hz, a client with a fast subscriber and /rosout."""
 
     def __init__(self):
-        self.node = OrientTrajNode(namespace=NAMESPACE, parameter_overrides=[
+        self.logs = []
+        node = OrientTrajNode(namespace=NAMESPACE, parameter_overrides=[
             Parameter('start', value=START), Parameter('goal', value=GOAL),
             Parameter('duration', value=STREAM_DURATION), Parameter('rate', value=STREAM_RATE)])
-        self.client = rclpy.create_node('bad_input_client')
-        self.raw = []
-        self.logs = []
-        self.lock = threading.Lock()
-        self.subscription = self.client.create_subscription(
-            QuaternionStamped, f'{NAMESPACE}/orient_traj/orientation', self._keep, DEEP,
-            raw=True)
-        self.client.create_subscription(Log, '/rosout', self._log, DEEP)
-        executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
-        executors[0].add_node(self.node)
-        executors[1].add_node(self.client)
-        self.spinners = [Spinner(e) for e in executors]
-        wait(lambda: self.subscription.get_publisher_count() > 0, 'discovery')
-
-    def _keep(self, data):
-        with self.lock:
-            self.raw.append(data)
+        super().__init__(node, 'bad_input_client', QuaternionStamped,
+                         f'{NAMESPACE}/orient_traj/orientation', DEEP, NAMESPACE,
+                         extra=[(Log, '/rosout', self._log, DEEP)], timeout=10.0)
 
     def _log(self, msg):
         with self.lock:
             self.logs.append(msg)
-
-    def call(self, srv_type, name, request):
-        return call_service(self.client, srv_type, f'{NAMESPACE}/orient_traj/{name}', request)
 
     def set_values(self, inputs):
         parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in inputs.items()]
@@ -602,13 +584,6 @@ class Running:
                       for m in msgs])
         assert abs(abs(q[0] @ [0, 0, 0, 1]) - 1) < 1e-9
         assert abs(abs(q[-1] @ GOAL_Q) - 1) < 1e-9
-
-    def close(self):
-        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
-        for spinner in self.spinners:
-            spinner.stop()
-        self.node.destroy_node()
-        self.client.destroy_node()
 
 
 wait = functools.partial(support_wait, timeout=10.0)

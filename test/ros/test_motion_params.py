@@ -1,7 +1,6 @@
 """The node's motion parameters: max_jerk, and duration 0 as the least time the limits allow."""
 import math
 import re
-import threading
 import time
 
 from geometry_msgs.msg import PoseStamped
@@ -10,17 +9,15 @@ import numpy as np
 from orient_traj.ros import parameters
 from orient_traj.ros.node import OrientTrajNode
 from orient_traj.ros.parameters import StartupError
-from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import ParameterType
 import rclpy
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import call_service, parameter_request, ruckig_motion, wait as support_wait
+from support import InProcess, parameter_request, ruckig_motion, wait as support_wait
 
 NAMESPACE = '/motion_params'
 ANGLE = 2.3
@@ -45,29 +42,14 @@ def least_samples():
     return math.ceil(steps) + 1
 
 
-class Running:
+class Running(InProcess):
     """The node launched with duration 0 and the limits, and a client on its pose topic."""
 
     def __init__(self):
-        self.node = OrientTrajNode(namespace=NAMESPACE, parameter_overrides=[
+        node = OrientTrajNode(namespace=NAMESPACE, parameter_overrides=[
             Parameter(name, value=value) for name, value in LAUNCH.items()])
-        self.client = rclpy.create_node('motion_params_client')
-        self.raw = []
-        self.lock = threading.Lock()
-        self.subscription = self.client.create_subscription(
-            PoseStamped, f'{NAMESPACE}/orient_traj/pose', self._keep, DEEP, raw=True)
-        executors = [MultiThreadedExecutor(num_threads=3), SingleThreadedExecutor()]
-        executors[0].add_node(self.node)
-        executors[1].add_node(self.client)
-        self.spinners = [Spinner(e) for e in executors]
-        wait(lambda: self.subscription.get_publisher_count() > 0, 'discovery')
-
-    def _keep(self, data):
-        with self.lock:
-            self.raw.append(data)
-
-    def call(self, srv_type, name, request):
-        return call_service(self.client, srv_type, f'{NAMESPACE}/orient_traj/{name}', request)
+        super().__init__(node, 'motion_params_client', PoseStamped,
+                         f'{NAMESPACE}/orient_traj/pose', DEEP, NAMESPACE)
 
     def set_atomically(self, **values):
         return self.node.set_parameters_atomically(
@@ -87,13 +69,6 @@ class Running:
             time.sleep(0.3)
         with self.lock:
             return [deserialize_message(d, PoseStamped) for d in self.raw]
-
-    def close(self):
-        # Nothing may spin a node being destroyed (a crash, not an error: ros2/rclpy#663).
-        for spinner in self.spinners:
-            spinner.stop()
-        self.node.destroy_node()
-        self.client.destroy_node()
 
 
 @pytest.fixture(scope='module')

@@ -9,7 +9,7 @@ import os
 
 from orient_traj import plot
 from orient_traj.errors import fail, OrientationError
-from orient_traj.trajectory import LIMITS, METHODS, plan, sample_times
+from orient_traj.trajectory import asks_least_time, METHODS, plan, sample_times
 
 METRIC_COLUMNS = ('method', 'path_angle', 'speed_spread', 'max_angular_velocity',
                   'max_angular_acceleration', 'max_angular_jerk', 'orthonormality_defect',
@@ -111,8 +111,7 @@ def compare_case(start, goal, output_dir, *, progress=None, **plan_kwargs):
     if all(plan_kwargs.get(k) is None for k in ('samples', 'duration', 'rate')):
         plan_kwargs['samples'] = 100
     # The least time is known only once planned: each plan's count is checked then.
-    least = plan_kwargs.get('duration') is None and plan_kwargs.get('rate') is not None and \
-        any(plan_kwargs.get(name) is not None for name, _, _ in LIMITS)
+    least = asks_least_time(plan_kwargs.get('duration'), plan_kwargs.get('rate'), plan_kwargs)
     try:
         count = 0 if least else len(sample_times(plan_kwargs.get('samples'),
                                                  plan_kwargs.get('duration'),

@@ -327,7 +327,7 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
               for (name, unit, _), value in zip(LIMITS, (max_velocity, max_acceleration,
                                                          max_jerk))}
     state = _start_state(method, profile, limits, initial_velocity, initial_acceleration)
-    least = duration is None and rate is not None and any(v is not None for v in limits.values())
+    least = asks_least_time(duration, rate, limits)
     if least:
         # Checked first, so that a bad rate is named as such (not as a duration).
         _positive('rate', rate, MIN_RATE, MAX_RATE, 'Hz')
@@ -380,6 +380,16 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
                       angular_jerk=jerk, speed=speed, positions=positions, keys=quats,
                       method=method, profile=profile, duration=span, rate=rate, euler_seq=seq,
                       matrix_defect=defect, matrix_det=det, metrics=metrics)
+
+
+def asks_least_time(duration, rate, limits):
+    """
+    Tell whether plan keywords ask for the least time: no duration, a rate, a limit.
+
+    ``limits`` maps the names of ``LIMITS`` (any of them) to their values or None.
+    """
+    return duration is None and rate is not None and any(
+        limits.get(name) is not None for name, _, _ in LIMITS)
 
 
 def _vector(name, value):

@@ -8,7 +8,7 @@ import orient_traj as ot
 from orient_traj.errors import clip, fail, printable, shown
 from orient_traj.ros import compat
 from orient_traj.text import MAX_TEXT
-from orient_traj.trajectory import MAX_WAYPOINTS
+from orient_traj.trajectory import LIMITS as PLAN_LIMITS, MAX_WAYPOINTS
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
@@ -97,7 +97,7 @@ SPECS = {
 
 NAMES = tuple(SPECS)
 ORIENTATIONS = ('start', 'goal')
-LIMITS = ('max_velocity', 'max_acceleration', 'max_jerk')
+LIMITS = tuple(name for name, _, _ in PLAN_LIMITS)
 _TYPE_WORDS = {_STRING: 'a string', _DOUBLE: 'a double (e.g. 3.0)', _BOOL: 'a bool (true/false)',
                _STRINGS: 'a list of strings'}
 

@@ -9,7 +9,8 @@ import warnings
 
 import numpy as np
 import orient_traj as ot
-from orient_traj.interpolate import slerp_samples, squad_samples
+from orient_traj import spline, trajectory
+from orient_traj.interpolate import shortest_path, slerp_samples, squad_samples
 import quaternion as npq
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
@@ -80,6 +81,7 @@ def main():
     # The primitive a retarget calls: from a moving state to a goal, least time within
     # ω/α/jerk limits, at 1 kHz; the p99 of one call over random states and goals.
     print(moving_start(rng))
+    print(replan_primitive(rng))
 
     angles = rng.uniform(-np.pi, np.pi, (n, 3))
     angles[:, 1] = rng.uniform(0, np.pi, n)
@@ -91,14 +93,23 @@ def main():
             best(lambda: Rotation.from_euler('ZXZ', angles).as_matrix(), repeat=3), 'scipy', 1)
 
 
-def moving_start(rng, calls=400):
-    """Time one least-time `plan` from a moving start over random cases: p50, p99, max."""
-    arm = {'max_velocity': 3.0, 'max_acceleration': 10.0, 'max_jerk': 50.0}
+ARM = {'max_velocity': 3.0, 'max_acceleration': 10.0, 'max_jerk': 50.0}
+
+
+def moving_cases(rng, calls):
+    """Random goals from rest orientation, and start states (ω, α) within ARM's limits."""
     goals = Rotation.random(calls, random_state=11).as_quat()
     omega = rng.normal(size=(calls, 3))
     omega *= (rng.uniform(0, 2.5, calls) / np.linalg.norm(omega, axis=1))[:, None]
     alpha = rng.normal(size=(calls, 3))
     alpha *= (rng.uniform(0, 6, calls) / np.linalg.norm(alpha, axis=1))[:, None]
+    return goals, omega, alpha
+
+
+def moving_start(rng, calls=400):
+    """Time one least-time `plan` from a moving start over random cases: p50, p99, max."""
+    arm = ARM
+    goals, omega, alpha = moving_cases(rng, calls)
     start = np.array([0.0, 0.0, 0.0, 1.0])
     times, samples = [], []
     for goal, w0, a0 in zip(goals, omega, alpha):
@@ -112,6 +123,39 @@ def moving_start(rng, calls=400):
     return (f'{"plan spline from a moving start, least time, 1 kHz":<44} p50 {p50:.2f} ms  '
             f'p99 {p99:.2f} ms  max {top:.2f} ms over {calls} calls '
             f'({int(np.median(samples))} samples median) (target p99 <= 2 ms) {verdict}')
+
+
+def replan_primitive(rng, calls=400, repeat=3):
+    """
+    Time what a replan calls before its first samples, over random cases: p50, p99, max.
+
+    The path from the moving state, its least span at 1 kHz, the spline and its first 32
+    samples (the best of ``repeat`` passes over the cases, each percentile), then one
+    Spline.sample of 32 and of 64 samples.
+    """
+    goals, omega, alpha = moving_cases(rng, calls)
+    start = np.array([0.0, 0.0, 0.0, 1.0])
+    keys = [shortest_path(np.array([start, goal])) for goal in goals]
+    u = np.arange(32) / 1000.0
+    passes = []
+    for _ in range(repeat):
+        times = []
+        for quats, w0, a0 in zip(keys, omega, alpha):
+            begin = time.perf_counter()
+            path = trajectory._Path('spline', 'linear', quats, None, None, ARM, (w0, a0))
+            span, _ = path.least_time(1000.0)
+            curve = spline.Spline(quats, span, prepared=path._chart())
+            curve.sample(u)
+            times.append(time.perf_counter() - begin)
+        passes.append(np.percentile(times, [50, 99, 100]) * 1e3)
+    p50, p99, top = np.min(passes, axis=0)
+    verdict = 'ok' if p99 <= 0.7 else 'ABOVE TARGET'
+    sampled = [best(lambda: curve.sample(np.arange(n) / 1000.0), repeat=200) * 1e3
+               for n in (32, 64)]
+    return (f'{"replan primitive: least span + first 32 samples":<44} p50 {p50:.2f} ms  '
+            f'p99 {p99:.2f} ms  max {top:.2f} ms over {calls} calls (target p99 <= 0.7 ms) '
+            f'{verdict}\n{"  Spline.sample, 32 and 64 samples":<44} {sampled[0]:.3f} ms  '
+            f'{sampled[1]:.3f} ms (target well under 0.1 ms)')
 
 
 if __name__ == '__main__':

@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from orient_traj.errors import fail, OrientationError
+from orient_traj.errors import fail, OrientationError, shown
 from orient_traj.rotations.kinds import from_quaternion
 
 AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')
@@ -26,6 +26,8 @@ DPI = 100
 MAX_TITLE = 1000
 #: What ``plot_series`` writes, in this order.
 PLOT_FILES = ('sphere.png', 'speed.png', 'rates.png', 'frames.png')
+#: The legend entry of the lines that mark where a run was retargeted to a new plan.
+RETARGET_LABEL = 'retarget'
 MATPLOTLIB_MISSING = ('matplotlib is not installed: pip install matplotlib (or apt install '
                       'python3-matplotlib)')
 
@@ -85,6 +87,31 @@ def _plain_legend(legend):
     for text in legend.get_texts() + [legend.get_title()]:
         text.set_parse_math(False)
     return legend
+
+
+def _mark_retargets(ax, positions):
+    """Draw a thin dashed vertical line at each x of `positions` (none: nothing), one label."""
+    if positions is None or not len(positions):
+        return None
+    # One collection however many: its segments span the panel's height (axes fraction), so
+    # they neither add a legend entry each nor move the y limits.
+    return ax.vlines(positions, 0, 1, transform=ax.get_xaxis_transform(), colors='0.35',
+                     linestyles='--', linewidths=0.8, label=RETARGET_LABEL, zorder=1.5)
+
+
+def _positions(name, values):
+    """Return retarget positions as a finite float array of shape (M,) (None: no marks)."""
+    if values is None:
+        return None
+    try:
+        a = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        fail(name, 'must be a list of numbers', shown(values))
+    if a.ndim != 1:
+        fail(name, 'must be a list of numbers', f'shape {a.shape}')
+    if not np.isfinite(a).all():
+        fail(name, 'must be finite', f'{np.count_nonzero(~np.isfinite(a))} NaN/inf values')
+    return a
 
 
 def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed,
@@ -218,7 +245,7 @@ def sphere_trace(quaternions, path, *, title='Unit-sphere trace'):
     return _save(fig, path)
 
 
-def speed_profile(speed, path, *, title='Speed V per sample'):
+def speed_profile(speed, path, *, title='Speed V per sample', retargets=None):
     """
     Plot the paper's V per sample (paper figs 4, 5, 9, 11).
 
@@ -230,6 +257,8 @@ def speed_profile(speed, path, *, title='Speed V per sample'):
         The PNG file to write.
     title : str, keyword-only
         The figure's title.
+    retargets : array_like, shape (M,), optional, keyword-only
+        Where the run was retargeted, as (fractional) sample indexes: a dashed line each.
 
     Returns
     -------
@@ -238,10 +267,13 @@ def speed_profile(speed, path, *, title='Speed V per sample'):
 
     """
     v = _array('speed', speed, 0)
+    marks = _positions('retargets', retargets)
     fig = _figure(8, 4.5)
     ax = fig.add_subplot()
     ax.plot(np.arange(len(v)), v, '.-', color='tab:blue', linewidth=1.2)
     _speed_axes(ax, v)
+    if _mark_retargets(ax, marks) is not None:
+        ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
     inner = v[1:-1] if len(v) > 2 else v
     spread = inner.max() / inner.min() if inner.min() > 0 else float('inf')
     _title(ax, _wrap(f'{title}\nV(q_i) = (‖q_i − q_(i−1)‖ + ‖q_i − q_(i+1)‖) / 2, '
@@ -260,7 +292,7 @@ def _speed_axes(ax, v, top=None):
 
 def angular_rates(t, angular_velocity, angular_acceleration, path, *,
                   title='Angular velocity and acceleration', alpha_note=None,
-                  angular_jerk=None):
+                  angular_jerk=None, retargets=None):
     """
     Plot the components and norms of ω and α (and j if given) over time (parent frame).
 
@@ -280,6 +312,8 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
         How α was obtained when it is not the planner's analytic value (shown on its panel).
     angular_jerk : array_like, shape (N, 3), optional, keyword-only
         j = dα/dt, rad/s³; adds a third panel.
+    retargets : array_like, shape (M,), optional, keyword-only
+        When the run was retargeted, s on the axis of `t`: a dashed line each on every panel.
 
     Returns
     -------
@@ -296,6 +330,7 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
         fail('angular_rates', 't, angular_velocity and angular_acceleration (and '
              'angular_jerk) must have as many rows',
              ', '.join(str(len(a)) for a in [t] + [values for values, _, _ in panels]))
+    marks = _positions('retargets', retargets)
     fig = _figure(9, 6.5 if len(panels) == 2 else 9.0)
     axes = fig.subplots(len(panels), 1, sharex=True)
     for ax, (values, symbol, unit) in zip(axes, panels):
@@ -304,6 +339,7 @@ def angular_rates(t, angular_velocity, angular_acceleration, path, *,
                     label=f'{symbol}{name}')
         ax.plot(t, np.linalg.norm(values, axis=1), color='k', linewidth=2.0,
                 label=f'|{symbol}|')
+        _mark_retargets(ax, marks)
         ax.set_ylabel(f'{symbol} ({unit})')
         ax.grid(True, alpha=0.3)
         ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
@@ -475,7 +511,7 @@ def compare_rates(names, times, angular_velocities, path, *, angular_acceleratio
     return _save(fig, path)
 
 
-def plot_series(series, output_dir):
+def plot_series(series, output_dir, *, retargets=None):
     """
     Write the figures of one trajectory into ``output_dir``.
 
@@ -485,6 +521,10 @@ def plot_series(series, output_dir):
         What to draw (see :func:`orient_traj.series.load_series`).
     output_dir : str
         Created if needed.
+    retargets : array_like, shape (M,), optional, keyword-only
+        When the run was retargeted, s on the axis of ``series.t`` (within its first and
+        last time): a dashed line each on the speed and rate panels, the speed's at the
+        sample index interpolated from the time.
 
     Returns
     -------
@@ -495,23 +535,31 @@ def plot_series(series, output_dir):
     Raises
     ------
     OrientationError
-        An array that cannot be drawn, or :class:`MatplotlibMissing` (both before the first
-        figure is written).
+        An array that cannot be drawn, a retarget time outside the series, or
+        :class:`MatplotlibMissing` (all before the first figure is written).
 
     """
     # Every array checked before the first figure: a bad one leaves no figures behind.
     check_arrays(series.t, series.quaternions, series.angular_velocity,
                  series.angular_acceleration, series.speed, series.angular_jerk)
+    times = _positions('retargets', retargets)
+    t = np.asarray(series.t, dtype=float)
+    if times is not None and ((times < t[0]) | (times > t[-1])).any():
+        outside = times[(times < t[0]) | (times > t[-1])]
+        fail('retargets', f'must lie within the series times [{t[0]:g}, {t[-1]:g}] s',
+             f'{len(outside)} outside, the first {float(outside[0])!r}')
+    samples = None if times is None else np.interp(times, t, np.arange(len(t)))
     require_matplotlib()
     os.makedirs(output_dir, exist_ok=True)
     paths = [os.path.join(output_dir, name) for name in PLOT_FILES]
     label = series.label
     sphere_trace(series.quaternions, paths[0], title=f'Unit-sphere trace: {label}')
-    speed_profile(series.speed, paths[1], title=f'Speed V per sample: {label}')
+    speed_profile(series.speed, paths[1], title=f'Speed V per sample: {label}',
+                  retargets=samples)
     rates = 'Angular velocity, acceleration and jerk' if series.angular_jerk is not None else \
         'Angular velocity and acceleration'
     angular_rates(series.t, series.angular_velocity, series.angular_acceleration, paths[2],
                   title=f'{rates}: {label}', alpha_note=series.alpha_note,
-                  angular_jerk=series.angular_jerk)
+                  angular_jerk=series.angular_jerk, retargets=times)
     moving_frame(series.t, series.quaternions, paths[3], title=f'Moving frame: {label}')
     return paths

@@ -37,7 +37,22 @@ LIMIT_TOLERANCE = 1e-6
 # Samples of the dense evaluation that finds a path's peak rates for the least time.
 DENSE_SAMPLES = 4097
 # The share of each limit the search for a moving start's least time keeps clear of.
-SEARCH_MARGIN = 3e-4
+SEARCH_MARGIN = 1e-4
+# The search for a moving start's least time: its rough rounds (spans over a guess: shorter
+# than it, about it, longer; the spans about it first), their samples a segment and whether
+# the peaks between samples are found closely; the largest peak/limit of a dip between rough
+# spans that closer ones look into; then its close rounds (spans over an estimate) and their
+# samples a segment.
+ROUGH_SPANS = tuple(np.geomspace(low, high, count) for low, high, count in (
+    (5e-4, 0.5, 16), (0.5, 2.5, 10), (2.5, 2.5e3, 40)))
+ROUGH_SAMPLES = 24
+ROUGH_BETWEEN = False
+ROUGH_DIP = 1.25
+CLOSE_SPANS = np.geomspace(1 / 1.03, 1.03, 8)
+CLOSE_SAMPLES = 64
+# A turn θ at rest at both ends over T by the quintic 10τ³ − 15τ⁴ + 6τ⁵ peaks at 15/8·θ/T,
+# 10/√3·θ/T² and 60·θ/T³.
+QUINTIC_PEAKS = (15 / 8, 10 / math.sqrt(3), 60.0)
 # A path that turns less than this (rad) does not move: its least time is one period.
 NO_TURN = 1e-12
 CSV_COLUMNS = ('t', 'qx', 'qy', 'qz', 'qw', 'wx', 'wy', 'wz', 'speed')
@@ -473,16 +488,21 @@ class _Path:
         self.state = state
         self.angles = _euler_keys(keys, seq) if method == 'lin_euler' else None
         self.seq = seq
-        turns = summary.segment_angles(quats)
         self.segments = len(quats) - 1
-        # An upper bound of |ω|/ṡ for a piecewise slerp (each segment turns its angle in its
-        # share of s), the scale of the profile's limits on s; the sampled peaks judge.
-        self.reach = float(turns.sum()) if method == 'spline' else \
-            self.segments * float(turns.max())
         self.spline = None
         self._prepared = None
-        if method == 'spline' and state is None:
-            self.spline = spline.Spline(quats, 1.0)
+        self._divisors = None
+        if method == 'spline' and state is not None:
+            # Every use of a moving start's path needs its chart, which has the turns.
+            self.reach = float(self._chart().angles.sum())
+        else:
+            turns = summary.segment_angles(quats)
+            # An upper bound of |ω|/ṡ for a piecewise slerp (each segment turns its angle in
+            # its share of s), the scale of the profile's limits on s; the sampled peaks judge.
+            self.reach = float(turns.sum()) if method == 'spline' else \
+                self.segments * float(turns.max())
+            if method == 'spline':
+                self.spline = spline.Spline(quats, 1.0)
 
     def scaled_limits(self):
         """
@@ -572,7 +592,9 @@ class _Path:
         The direct angle θ takes at least θ/v; from rest to rest at least 2·√(θ/a) and
         (32·θ/j)^(1/3) (the one-dimensional optima with one limit each).
         """
-        theta = float(summary.segment_angles(self.quats[[0, -1]])[0])
+        # One segment's reach is its angle.
+        theta = self.reach if self.segments == 1 else \
+            float(summary.segment_angles(self.quats[[0, -1]])[0])
         bounds = [0.0]
         v, a, j = (self.limits[name] for name, _, _ in LIMITS)
         with np.errstate(over='ignore'):
@@ -622,57 +644,128 @@ class _Path:
         return span, None if phases is None else phases.scaled(span)
 
     def _moving_least(self):
-        """Find the least span (s) of a spline from the moving start, by a search over spans."""
-        velocity, acceleration = self.state
-        turn = max(self.reach, 1e-9)
-        # The start state is absorbed within the first segment, its share of the span.
-        share = float(self._first_share())
-        guesses = [1e-3]
-        stop = [(float(np.linalg.norm(velocity)), 1), (float(np.linalg.norm(acceleration)), 2)]
-        for (name, _, order), limit in zip(LIMITS, (self.limits[n] for n, _, _ in LIMITS)):
-            if limit is not None:
-                guesses.append(_root(turn / limit, order))
-                guesses += [_root(x / limit, order - k) / share for x, k in stop
-                            if k < order and x > 0]
-        if max(guesses) / 2 > MAX_DURATION:
-            _too_long(f'about {max(guesses):.3g} s or more with {_set_limits(self.limits)}')
-        # The least time is at least about the largest guess (each a one-limit bound on
-        # it). From a moving start a longer plan is not always within the limits (the
-        # start's rate, kept longer, swings wider), so the search is for the first span that
-        # keeps them: the chart's derivatives find it roughly and cheaply, the exact rates
-        # then closely; a range without one widens, shorter first.
-        guess = max(guesses)
-        for low, high in ((guess / 2, guess * 64), (guess / 2e3, guess / 2),
-                          (guess * 64, guess * 64e3)):
-            spans = np.geomspace(max(low, MIN_DURATION), high, 24)
-            ratio = self._ratios(spans, 16, exact=False)
-            first = _first_feasible(ratio)
-            if first is None:
-                ratio = self._ratios(spans, 24)
-                first = _first_feasible(ratio)
-            if first is not None:
+        """
+        Find the least span (s) of a spline from the moving start, by a search over spans.
+
+        From a moving start a longer plan is not always within the limits (the start's rate,
+        kept longer, swings wider), so the search is for the first span that keeps them: a
+        round of spans about a guess finds it roughly (a range without one widens, shorter
+        first), rounds of spans close about the estimate then bracket it, and between the
+        two spans of a bracket each limit's peak/limit goes nearly as a power of the span.
+        """
+        guess = self._guess()
+        if guess / 4 > MAX_DURATION:
+            _too_long(f'about {guess:.3g} s or more with {_set_limits(self.limits)}')
+        below, about, above = (guess * steps for steps in ROUGH_SPANS)
+        spans, ratio, first = self._rough(about)
+        for more in (below, above):
+            if first and more is below:
                 break
-        if first is not None:
-            low, high = (spans[first - 1] if first else spans[0] / 4), spans[first]
-            for _ in range(4):
-                spans = np.geomspace(low / 1.1, high * 1.1, 10)
-                ratio = self._ratios(spans, 64)
-                first = _first_feasible(ratio)
-                if first is None:
-                    low, high = high * 1.1, high * 4
-                elif first == 0:
-                    if spans[0] <= MIN_DURATION:
-                        return MIN_DURATION
-                    low, high = spans[0] / 4, spans[0]
-                else:
-                    # Between the last span that breaks a limit and the first that keeps
-                    # them, the peak/limit ratio goes nearly as a power of the span.
-                    r0, r1 = np.log(ratio[first - 1]), np.log(max(ratio[first], 1e-300))
-                    w = r0 / (r0 - r1) if r0 > r1 else 1.0
-                    return float(spans[first - 1] ** (1 - w) * spans[first] ** w)
+            if first is not None and more is above:
+                break
+            extra, extra_ratio, extra_first = self._rough(more)
+            if more is below:
+                shift = len(extra)
+                spans, ratio = np.concatenate([extra, spans]), np.concatenate([extra_ratio, ratio])
+                first = extra_first if extra_first is not None else \
+                    None if first is None else first + shift
+            elif extra_first is not None:
+                first = len(spans) + extra_first
+                spans, ratio = np.concatenate([spans, extra]), np.concatenate([ratio, extra_ratio])
+        if first is None:
+            self._no_plan()
+        if first:
+            low, high = spans[first - 1], spans[first]
+            estimate = _crossing(spans, ratio, first)
+        else:
+            low, high = max(spans[0] / 4, MIN_DURATION), spans[0]
+            estimate = spans[0]
+        # Close spans about the estimate; off them, spans over what is left of the bracket
+        # (low breaks a limit, high keeps them, as far as the rough grid tells).
+        spans = estimate * CLOSE_SPANS
+        fine = CLOSE_SPANS[1] / CLOSE_SPANS[0] * (1 + 1e-9)
+        for _ in range(8):
+            spans = np.maximum(spans, MIN_DURATION)
+            ratio = self._ratios(spans, CLOSE_SAMPLES)
+            first = _first_feasible(ratio)
+            if first:
+                estimate = _crossing(spans, ratio, first)
+                if spans[first] / spans[first - 1] <= fine:
+                    return estimate
+                spans = estimate * CLOSE_SPANS
+                continue
+            if first is None:
+                low = spans[-1]
+                high = max(high, low * fine)
+            else:
+                if spans[0] <= MIN_DURATION:
+                    return MIN_DURATION
+                high = spans[0]
+                low = min(low, high / fine)
+            spans = np.geomspace(low, high, len(CLOSE_SPANS))
+        self._no_plan()
+
+    def _rough(self, spans):
+        """
+        Find each span's peak/limit on the rough grid, and the first that keeps the limits.
+
+        Where the largest peak/limit dips close to 1 between spans before that one (or
+        anywhere, if none keeps them), closer spans take the place of the lowest of the dip:
+        spans that keep the limits can be fewer than the grid's spacing.
+
+        Returns
+        -------
+        spans : ndarray, shape (B,)
+        ratio : ndarray, shape (B, 3)
+        first : int or None
+
+        """
+        spans = np.maximum(spans, MIN_DURATION)
+        ratio = self._ratios(spans, ROUGH_SAMPLES, ROUGH_BETWEEN)
+        for _ in range(16):
+            first = _first_feasible(ratio)
+            top = ratio.max(axis=1)
+            end = len(spans) if first is None else first
+            middle = top[1:end - 1]
+            dips = np.flatnonzero((middle <= top[:end - 2]) & (middle <= top[2:end]) &
+                                  (middle < ROUGH_DIP) &
+                                  (spans[2:end] > spans[:end - 2] * (1 + 2e-3))) + 1 \
+                if end > 2 else ()
+            if not len(dips):
+                return spans, ratio, first
+            at = dips[np.argmin(top[dips])]
+            closer = np.geomspace(spans[at - 1], spans[at + 1], 9)[1:-1]
+            spans = np.concatenate([spans[:at], closer, spans[at + 1:]])
+            ratio = np.concatenate([ratio[:at], self._ratios(closer, ROUGH_SAMPLES,
+                                                             ROUGH_BETWEEN), ratio[at + 1:]])
+        return spans, ratio, _first_feasible(ratio)
+
+    def _no_plan(self):
+        """Refuse a start state from which no plan keeps the limits."""
+        velocity, acceleration = self.state
         fail('initial_velocity', 'no plan from this start state keeps the limits',
              f'|initial_velocity| = {np.linalg.norm(velocity):.6g}, '
              f'|initial_acceleration| = {np.linalg.norm(acceleration):.6g}')
+
+    def _guess(self):
+        """
+        Guess the least span (s) of the moving start: the longest of one-limit bounds.
+
+        The turn at rest at both ends with each limit alone (the peaks of the quintic), and
+        the start's ω and α brought to a stop within the first segment's share of the span.
+        """
+        velocity, acceleration = self.state
+        turn = max(self.reach, 1e-9)
+        share = float(self._chart().fractions[1])
+        stop = ((math.hypot(*velocity), 1), (math.hypot(*acceleration), 2))
+        guesses = [1e-3]
+        for (name, _, order), peak in zip(LIMITS, QUINTIC_PEAKS):
+            limit = self.limits[name]
+            if limit is not None:
+                guesses.append(_root(peak * turn / limit, order))
+                guesses += [_root(x / limit, order - k) / share for x, k in stop
+                            if k < order and x > 0]
+        return max(guesses)
 
     def _chart(self):
         """Return what every span of the moving start's spline shares (made once)."""
@@ -680,25 +773,21 @@ class _Path:
             self._prepared = spline.prepare(self.quats, *self.state)
         return self._prepared
 
-    def _first_share(self):
-        """Return the first segment's share of a spline's span."""
-        return self._chart()[1][1]
-
-    def _ratios(self, spans, count, exact=True):
+    def _ratios(self, spans, count, between=True):
         """
-        Find the largest peak/limit of each span, on ``count`` samples a segment.
+        Find each limit's peak/limit of each span (B, 3), on ``count`` samples a segment.
 
-        With a margin for the peaks between the samples, which the plan checks after;
-        ``exact`` False: the chart's estimate (:func:`~orient_traj.spline.peaks`).
+        ``between``: the peaks between the samples found closely
+        (:func:`~orient_traj.spline.peaks`); each limit keeps a margin (``SEARCH_MARGIN``),
+        which the plan checks after. A limit not set has 0.
         """
+        if self._divisors is None:
+            self._divisors = np.array([math.inf if self.limits[name] is None else
+                                       self.limits[name] * (1 - SEARCH_MARGIN)
+                                       for name, _, _ in LIMITS])
         velocity, acceleration = self.state
-        top = spline.peaks(self.quats, spans, velocity, acceleration, count, exact,
-                           self._chart())
-        ratio = np.zeros(len(spans))
-        for k, (name, _, _) in enumerate(LIMITS):
-            if self.limits[name] is not None:
-                ratio = np.maximum(ratio, top[:, k] / (self.limits[name] * (1 - SEARCH_MARGIN)))
-        return ratio
+        return spline.peaks(self.quats, spans, velocity, acceleration, count,
+                            prepared=self._chart(), between=between) / self._divisors
 
 
 def _on_spline(curve, u, *rates):
@@ -713,9 +802,25 @@ def _root(x, order):
 
 
 def _first_feasible(ratio):
-    """Index of the first ratio at most 1, or None."""
-    good = np.flatnonzero(ratio <= 1)
+    """Index of the first span whose every ratio (B, 3) is at most 1, or None."""
+    good = np.flatnonzero(ratio.max(axis=1) <= 1)
     return int(good[0]) if len(good) else None
+
+
+def _crossing(spans, ratio, first):
+    """
+    Find the span where the last limit comes within, between ``spans[first - 1]`` and ``first``.
+
+    Each limit over at the shorter span has its peak/limit nearly a power of the span
+    between the two: the latest of their crossings of 1.
+    """
+    low, high = float(spans[first - 1]), float(spans[first])
+    share = 0.0
+    for over, under in zip(ratio[first - 1].tolist(), ratio[first].tolist()):
+        if over > 1:
+            r0 = math.log(over)
+            share = max(share, r0 / (r0 - math.log(max(under, 1e-300))))
+    return low * (high / low) ** share
 
 
 def _check_limit(name, limit, peak, unit, method, profile, least):

@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+from orient_traj.follow import PROCESS_NAME
+
 NODE = str(pathlib.Path(sys.executable).parent / 'orient_traj_node')
 
 _BATCH = """
@@ -89,6 +91,9 @@ def plan_helper(pid):
     for task in os.listdir(f'/proc/{pid}/task'):
         with open(f'/proc/{pid}/task/{task}/children') as listed:
             for child in listed.read().split():
+                with open(f'/proc/{child}/comm', 'rb') as comm:
+                    if comm.read().strip() == PROCESS_NAME.encode():
+                        continue  # the node's planner of goals, not ~/plan's helper
                 with open(f'/proc/{child}/cmdline', 'rb') as cmdline:
                     if b'spawn_main' in cmdline.read():
                         found.append(int(child))
@@ -149,14 +154,24 @@ def ruckig_motion(distance, velocity=math.inf, acceleration=math.inf, jerk=math.
     return motion
 
 
-def call_service(client, srv_type, name, request, timeout=20.0):
-    """Call service `name` of type `srv_type` from node `client` (spun elsewhere); the answer."""
+def call_service(client, srv_type, name, request, timeout=20.0, tries=1):
+    """
+    Call service `name` of type `srv_type` from node `client` (spun elsewhere); the answer.
+
+    `tries` > 1 asks again, each within its share of `timeout`: only where asking twice
+    changes nothing (the first request to a new process can be lost).
+    """
     service = client.create_client(srv_type, name)
     try:
         wait(service.service_is_ready, name, timeout)
-        future = service.call_async(request)
-        wait(future.done, f'the answer of {name}', timeout)
-        return future.result()
+        for _ in range(tries):
+            future = service.call_async(request)
+            deadline = time.monotonic() + timeout / tries
+            while not future.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if future.done():
+                return future.result()
+        raise AssertionError(f'timed out waiting for the answer of {name}')
     finally:
         client.destroy_client(service)
 

@@ -3,8 +3,10 @@ Summarize a bag like ``ros2 bag info``, and rebuild what a killed run did not fi
 
 ``info(path)`` returns the summary text: files, size, storage, distro, duration,
 start/end, message counts and types per topic, every MCAP metadata record (the run's
-parameters are in ``orient_traj``) and a warning when the file was cut short or
-``metadata.yaml`` is missing or disagrees.  ``reindex(path)`` repairs a bag directory:
+parameters are in ``orient_traj``) but the retargets, which are one table of their own
+(time from the bag's first message, sample, source, latency, speed, goal), and a warning
+when the file was cut short, ``metadata.yaml`` is missing or disagrees, or a retarget record
+is malformed.  ``reindex(path)`` repairs a bag directory:
 a file that ends before its summary is rewritten from its readable records (the original
 is kept beside it as ``<file>.truncated``), then ``metadata.yaml`` is written again from
 what the files hold, as rosbag2 writes it.
@@ -14,6 +16,7 @@ writes them in a string literal, so that a crafted bag cannot drive the terminal
 
 """
 import datetime
+import math
 import os
 
 from mcap.writer import CompressionType, Writer
@@ -22,13 +25,21 @@ from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.metadata import bag_metadata, dump_yaml, METADATA_FILE, write_metadata_yaml
 from orient_traj.bag.reader import BagReader, resolve_bag
+from orient_traj.bag.recorder import read_retargets, RETARGET_PREFIX
 from orient_traj.bag.writer import CHUNK_SIZE
-from orient_traj.errors import printable as _shown
+from orient_traj.errors import clip, printable as _shown
 import yaml
 
 # rosbag2's format_bag_meta_data: continuation lines start under the first value.
 INDENT = '\n' + ' ' * 19
 SERVICE_EVENT_SUFFIX = '/_service_event'
+#: The most retargets listed, and malformed retarget records warned about, one line each.
+MAX_RETARGET_ROWS = 10_000
+MAX_RETARGET_WARNINGS = 10
+# The longest goal text shown in the retargets table, in characters.
+MAX_GOAL_CHARS = 120
+RETARGET_COLUMNS = ('#', 't (s)', 'sample', 'source', 'latency (ms)', '|ω| from (rad/s)',
+                    'goal')
 
 
 def _size(nbytes):
@@ -80,6 +91,39 @@ def _counts_warning(reader):
         return ('Warning: metadata.yaml counts differ from the file; '
                 '`orient-traj info --reindex` rewrites it')
     return None
+
+
+def _offset(ns, start):
+    """Return ``ns - start`` in seconds, exactly, or ``-`` without a first message."""
+    if start is None:
+        return '-'
+    delta = ns - start
+    return ('-' if delta < 0 else '') + _seconds(abs(delta))
+
+
+def _retarget_lines(reader):
+    """Return the retargets table (none without retargets) and a warning per malformed one."""
+    retargets, problems = read_retargets(reader.metadata)
+    lines = []
+    if retargets:
+        rows = [RETARGET_COLUMNS] + [
+            (str(item.number), _offset(item.stamp_ns, reader.start_ns), str(item.sample),
+             item.source, f'{item.latency_ms:.3f}',
+             f'{math.hypot(*item.from_velocity):.6g}',
+             clip(_shown(item.goal), MAX_GOAL_CHARS))
+            for item in retargets[:MAX_RETARGET_ROWS]]
+        widths = [max(len(row[k]) for row in rows) for k in range(len(RETARGET_COLUMNS) - 1)]
+        lines.append(f'Retargets:         {len(retargets)}')
+        lines += ['  ' + '  '.join([cell.ljust(width) for cell, width in zip(row, widths)]
+                                   + [row[-1]]) for row in rows]
+        if len(retargets) > MAX_RETARGET_ROWS:
+            lines.append(f'  ... and {len(retargets) - MAX_RETARGET_ROWS} more')
+    lines += [f'Warning: retarget not listed: {problem}'
+              for problem in problems[:MAX_RETARGET_WARNINGS]]
+    if len(problems) > MAX_RETARGET_WARNINGS:
+        lines.append(f'Warning: ... and {len(problems) - MAX_RETARGET_WARNINGS} more '
+                     f'malformed {RETARGET_PREFIX}* records')
+    return lines
 
 
 def _recorded_distro(reader):
@@ -148,12 +192,13 @@ def info(path: str | os.PathLike[str]) -> str:
         f'Type: {_shown(topic.type[:-len("_Event")])} | Event Count: {topic.message_count} | '
         f'Serialization Format: {_shown(topic.serialization_format)}' for topic in services))
     for name, record in reader.metadata.items():
-        if name == 'rosbag2':
-            continue  # the bag metadata once more; shown above
+        if name == 'rosbag2' or name.startswith(RETARGET_PREFIX):
+            continue  # the bag metadata once more, shown above; the retargets, below
         lines.append(f'Metadata {_shown(name)}:')
         shown = [(_shown(key), _shown(value)) for key, value in record.items()]
         key_width = max((len(key) for key, _ in shown), default=0)
         lines += [f'  {key:<{key_width}} : {value}' for key, value in shown]
+    lines += _retarget_lines(reader)
     for item in details:
         if item['truncated']:
             lines.append(

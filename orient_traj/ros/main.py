@@ -15,6 +15,10 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 # How often the main loop looks whether a signal has shut the context down, s.
 SPIN_CHECK_S = 0.1
+# How long a thread holding Python's lock keeps it while another waits for it, s (Python's
+# default is 5 ms): the streaming thread, woken for its next sample, waits at most this
+# for the planner of a goal (README, Following goals).
+SWITCH_INTERVAL_S = 0.0002
 
 
 def main(args=None):
@@ -47,6 +51,7 @@ def main(args=None):
         return 2
     node = executor = None
     status = 0
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         # Said with the node's start, so that a refused start stays one line.
         node = OrientTrajNode(shared, said=[said] if said else [])

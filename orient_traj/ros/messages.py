@@ -126,14 +126,20 @@ class Serialized:
         Dotted float64 field paths, one per column of `columns`, in order.
     *columns : array_like, shape (N, k)
         The values, row i for message i; the columns of several arrays follow each other.
+        Or objects that are sliced as such arrays are (``shape``, ``ndim``, ``part[a:b]``),
+        sampled as their rows are asked for (see `orient_traj.ros.follow`).
     scale : float
         Every value is multiplied by this (-1 for pingpong's way back).
+    chunk : int
+        Messages made at once (fewer: the first are ready sooner).
 
     """
 
-    def __init__(self, msg_type, frame_id, fields, *columns, scale=1.0):
+    def __init__(self, msg_type, frame_id, fields, *columns, scale=1.0, chunk=CHUNK):
         data, at, order, offsets = _layout(msg_type, frame_id, tuple(fields))
-        self._parts = [np.asarray(part, dtype=np.float64) for part in columns]
+        self._chunk_size = int(chunk)
+        self._parts = [part if hasattr(part, 'shape') and not isinstance(part, np.ndarray)
+                       else np.asarray(part, dtype=np.float64) for part in columns]
         if (any(part.ndim != 2 for part in self._parts)
                 or sum(part.shape[1] for part in self._parts) != len(fields)
                 or len({len(part) for part in self._parts}) != 1):
@@ -150,7 +156,7 @@ class Serialized:
         self._chunk = (0, self._rows(0))
 
     def _rows(self, first):
-        stop = min(first + CHUNK, self._count)
+        stop = min(first + self._chunk_size, self._count)
         rows = np.tile(self._template, (stop - first, 1))
         parts = [part[first:stop] for part in self._parts]
         if self._scale != 1.0:
@@ -168,7 +174,7 @@ class Serialized:
         if not first <= i < first + len(rows):
             if not 0 <= i < self._count:
                 raise IndexError(f'message {i} of {self._count}')
-            first = i - i % CHUNK
+            first = i - i % self._chunk_size
             rows = self._rows(first)
             self._chunk = (first, rows)
         return (self._head + self._stamp.pack(*divmod(ns, NS_PER_S))
@@ -201,18 +207,26 @@ def stream(traj, frame_id, *, reverse=False):
     Returns
     -------
     dict
-        ``{'pose': Serialized, 'orientation': Serialized, 'twist': Serialized}``.
+        ``{'pose': Serialized, 'orientation': Serialized, 'twist': Serialized, 'state': f}``,
+        ``f(i)`` sample i's (position, q, ω, α).
 
     """
     step = -1 if reverse else 1
     # Views, not copies: the messages are made from them a chunk at a time.
     quats = traj.quaternions[::step]
     omega = traj.angular_velocity[::step]
+    alpha = traj.angular_acceleration[::step]
     positions = traj.positions[::step]
+
+    def state(i):
+        # Backward in time ω changes sign and α does not.
+        return positions[i], quats[i], omega[i] * step, alpha[i].copy()
+
     return {
         'pose': Serialized(PoseStamped, frame_id, POSE_FIELDS, positions, quats),
         'orientation': Serialized(QuaternionStamped, frame_id, ORIENTATION_FIELDS, quats),
         'twist': Serialized(TwistStamped, frame_id, TWIST_FIELDS, omega, scale=step),
+        'state': state,
     }
 
 

@@ -3,6 +3,7 @@ import os
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
@@ -11,14 +12,18 @@ from orient_traj.bag import naming
 from orient_traj.bag.recorder import Recorder
 from orient_traj.errors import clip
 from orient_traj.ros import messages, parameters, realtime
+from orient_traj.ros.follow import Follower, goal_of
 from orient_traj.ros.parameters import StartupError
 from orient_traj.ros.plan_server import PlanServer
 from orient_traj.ros.streamer import refused, RunError, Streamer
+from orient_traj.text import format_orientation, parse_spec
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -45,6 +50,15 @@ LEAD_NS = 20_000_000
 PLAN_READY_TIMEOUT_S = 20.0
 # Most poses in a run's ~/path (see start_run).
 MAX_PATH_POSES = 100_000
+# Most points of each axis trace in the ~/markers of a goal followed.
+FOLLOWED_TRACE_POINTS = 250
+# How often /diagnostics is published, s.
+DIAGNOSTICS_PERIOD_S = 1.0
+# How long ~/start waits for a goal it asked to follow to be planned, s.
+FOLLOW_TIMEOUT_S = 5.0
+GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
 
 
 def type_name(msg_type):
@@ -114,9 +128,7 @@ class OrientTrajNode(parameters.Gate, Node):
         del traj
         self._note(notes)
         self.add_pre_set_parameters_callback(parameters.coerced)
-        self.add_on_set_parameters_callback(
-            lambda changed: parameters.verdict(self.values(), changed,
-                                               self.get_logger().warning))
+        self.add_on_set_parameters_callback(self._verdict)
 
         self._publishers_by_topic = {
             topic: self.create_publisher(msg_type, '~/' + topic, qos)
@@ -124,6 +136,12 @@ class OrientTrajNode(parameters.Gate, Node):
         self._topic_names = {topic: publisher.topic_name
                              for topic, publisher in self._publishers_by_topic.items()}
         self._run = None
+        # The run that streamed last (the run in progress, or the one that ended last).
+        self._last_run = None
+        # The goal text being followed, set as the goal parameter without planning again.
+        self._followed_text = None
+        # Diagnostics: late ticks counted at the last report, and the last recording error.
+        self._late_reported = 0
         # The bag of the latest run; the streaming thread that writes to it is joined before
         # it is replaced, and writing to a closed one does nothing.
         self._recorder = None
@@ -137,6 +155,12 @@ class OrientTrajNode(parameters.Gate, Node):
         self.create_service(Trigger, '~/start', self.start_callback,
                             callback_group=control_group)
         self.create_service(Trigger, '~/stop', self.stop_callback, callback_group=control_group)
+        self._follower = Follower(self)
+        self.create_subscription(PoseStamped, '~/goal', self.goal_callback, GOAL_QOS,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                          callback_group=MutuallyExclusiveCallbackGroup())
         # Wakes the streaming thread on every /clock update when use_sim_time is on.
         self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
@@ -184,7 +208,30 @@ class OrientTrajNode(parameters.Gate, Node):
         """Hand the parameters just accepted to the ~/plan helper (once it is started)."""
         server = getattr(self, '_plan_server', None)
         if server is not None:
-            server.update(self.values())
+            server.update(self._resolved(self.values()))
+
+    def _verdict(self, changed):
+        # A goal being followed was checked as it came (and planned): set as it is.
+        if (len(changed) == 1 and changed[0].name == 'goal'
+                and changed[0].value == self._followed_text):
+            return SetParametersResult(successful=True)
+        return parameters.verdict(self.values(), changed, self.get_logger().warning,
+                                  current=self.current())
+
+    def current(self):
+        """Return the last published orientation (x, y, z, w), or None before any sample."""
+        run = self._last_run
+        if run is None or run.published == 0:
+            return None
+        return np.array(run.state(run.published - 1)[1], dtype=float)
+
+    def _resolved(self, values):
+        """Return `values` with ``start: current`` written as the orientation it stands for."""
+        if values['start'].strip() != parameters.CURRENT:
+            return values
+        current = self.current()
+        return dict(values, start=format_orientation(
+            np.array([0.0, 0.0, 0.0, 1.0]) if current is None else current))
 
     def values(self):
         """Return the current value of every orient_traj parameter, by name."""
@@ -210,11 +257,20 @@ class OrientTrajNode(parameters.Gate, Node):
             # Only queues: the file is written by the recorder's own thread.
             recorder.write(self._topic_names[topic], data, stamp_ns)
 
-    def start_run(self):
+    def start_run(self, goal=None, source=None):
         """
         Plan a run with the current parameters and start streaming it.
 
         A run in progress ends first (as ``restarted``).
+
+        Parameters
+        ----------
+        goal : array_like, shape (4,), optional
+            A goal to follow from rest: the run goes from the last published orientation
+            (before any run, from ``start``) straight to it, and the ``goal`` parameter is
+            set to it.
+        source : str, optional
+            What asked for `goal` (``goal`` or ``start``), for the log.
 
         Returns
         -------
@@ -235,7 +291,13 @@ class OrientTrajNode(parameters.Gate, Node):
             if self._closing:
                 raise RunError('the node is shutting down')
             values = self.values()
-            traj, _ = parameters.plan(values)  # its notes were logged when the values were set
+            current = self.current()
+            if goal is None:
+                # Its notes were logged when the values were set.
+                traj, _ = parameters.plan(values, current=current)
+            else:
+                traj, _ = parameters.plan(dict(values, waypoints=[]), start=current, goal=goal,
+                                          current=current)
             frame_id = values['frame_id']
             # Only the arrays are kept: the streamed messages are made a chunk at a time,
             # the path in one buffer, published once and dropped.
@@ -273,15 +335,51 @@ class OrientTrajNode(parameters.Gate, Node):
             self._publish('path', data, start_ns)
             del data
             self._publish('markers', markers.stamped([start_ns]), start_ns)
-            self._run = run
+            self._run = self._last_run = run
+            self._late_reported = 0
             run.start()
         message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
                    f'over {duration:g} s, mode {values["mode"]}')
+        if goal is not None:
+            message += f', to the goal from {"~/goal" if source == "goal" else "~/start"}'
+            self.followed(goal)
         if run.recorder is not None:
             message += (f', recording to {run.recorder.path}' if run.recorder.error is None
                         else ', not recording (see the error above)')
         self.get_logger().info(message)
         return message
+
+    def followed(self, goal):
+        """Set the ``goal`` parameter to `goal` (x, y, z, w), a goal being followed."""
+        text = format_orientation(goal)
+        self._followed_text = text
+        try:
+            self.set_parameters([Parameter('goal', value=text)])
+        finally:
+            self._followed_text = None
+
+    def publish_plan(self, positions, quaternions, stamps_ns):
+        """Publish ``~/path`` and ``~/markers`` of the plan being followed, from now on."""
+        frame_id = self._run.values['frame_id'] if self._run is not None else \
+            self.values()['frame_id']
+        count = len(quaternions)
+        kept = (np.arange(count, dtype=np.int64) if count <= MAX_PATH_POSES
+                else np.linspace(0, count - 1, MAX_PATH_POSES).round().astype(np.int64))
+        first = int(stamps_ns[0])
+        data = messages.SerializedPath(frame_id, positions[kept], quaternions[kept]).stamped(
+            first, np.asarray(stamps_ns)[kept])
+        self._publish('path', data, first)
+        # Thinner traces than a run's: a goal may come at 10 Hz, and each point is a message.
+        markers = messages.Restamped(messages.markers(
+            frame_id, messages.Restamped.sentinel(0), quaternions,
+            max_points=FOLLOWED_TRACE_POINTS), 1)
+        self._publish('markers', markers.stamped([first]), first)
+
+    def cycle_rows(self, values, goal):
+        """Return the (forward, backward) rows of the run's cycle with `goal` as its end."""
+        traj, _ = parameters.plan(values, goal=goal, current=self.current())
+        frame_id = values['frame_id']
+        return messages.stream(traj, frame_id), messages.stream(traj, frame_id, reverse=True)
 
     def stop_run(self):
         """End the run in progress, if any; return what was done."""
@@ -323,6 +421,7 @@ class OrientTrajNode(parameters.Gate, Node):
 
         """
         self._jump_handle.unregister()
+        self._follower.close()
         with self._control:
             self._closing = True
             self._end_run('shut down')
@@ -333,20 +432,83 @@ class OrientTrajNode(parameters.Gate, Node):
 
     def start_callback(self, request, response):
         """
-        Answer ~/start: (re)start a run with the current parameters.
+        Answer ~/start: start a run with the current parameters, or follow ``goal``.
 
-        Whatever stops the run from being built (bad parameters, no clock, no memory for
-        it) is the answer's one-line message with ``success`` false; ~/start always answers.
+        While a run streams, the rest of it is replaced from the current state to the
+        ``goal`` parameter (README, Following goals). Whatever stops the run from being
+        built (bad parameters, no clock, no memory for it) is the answer's one-line message
+        with ``success`` false; ~/start always answers.
 
         """
         try:
-            response.message = self.start_run()
+            run = self._run
+            if run is not None and run.end is None:
+                received = self.get_clock().now().nanoseconds
+                goal = parse_spec(self.values()['goal'], name='goal').quaternion
+                followed = self._follower.follow(goal, 'start', received)
+                if not followed.done.wait(FOLLOW_TIMEOUT_S):
+                    raise RunError(f'the goal was not planned within {FOLLOW_TIMEOUT_S:g} s')
+                if not followed.success:
+                    raise RunError(followed.message)
+                response.message = followed.message
+            else:
+                response.message = self.start_run()
             response.success = True
         except Exception as err:  # noqa: B902 - any failure is the answer, not a silence
             response.message = refused(err)
             response.success = False
             self.get_logger().error(f'~/start refused: {response.message}')
         return response
+
+    def goal_callback(self, msg):
+        """Follow a goal from ~/goal: from the current state while a run streams."""
+        received = self.get_clock().now().nanoseconds
+        try:
+            goal = goal_of(msg, self.values()['frame_id'])
+        except ot.OrientationError as err:
+            self.get_logger().warning(f'goal dropped: {err}')
+            return
+        self._follower.follow(goal, 'goal', received)
+
+    def publish_diagnostics(self):
+        """Publish the stream's health on /diagnostics (README, Diagnostics)."""
+        run = self._last_run
+        streaming = run is not None and run is self._run and run.end is None
+        late = run.late if run is not None else 0
+        new_late = late - self._late_reported
+        self._late_reported = late
+        recorder = run.recorder if run is not None else None
+        error = recorder.error if recorder is not None else None
+        level, message = DiagnosticStatus.OK, 'streaming on schedule' if streaming else 'idle'
+        if error is not None:
+            level, message = DiagnosticStatus.WARN, f'recording failed: {error}'
+        elif streaming and new_late:
+            level, message = DiagnosticStatus.WARN, \
+                f'behind schedule: {new_late} late ticks in the last {DIAGNOSTICS_PERIOD_S:g} s'
+        rate = run.values['rate'] if run is not None else self.values()['rate']
+        if recorder is None:
+            recording = 'off'
+        elif error is not None:
+            recording = f'failed: {error}'
+        else:
+            recording = recorder.path
+        pairs = {
+            'state': 'streaming' if streaming else 'idle',
+            'run': str(run.number) if run is not None else '0',
+            'rate': f'{rate:g}',
+            'samples_published': str(run.published if run is not None else 0),
+            'late_ticks': str(late),
+            'max_lateness_ms': f'{(run.max_lateness_ns if run is not None else 0) / 1e6:.3f}',
+            'retargets': str(run.retargets if run is not None else 0),
+            'goals_superseded': str(self._follower.superseded),
+            'recording': recording,
+        }
+        status = DiagnosticStatus(level=level, name=f'orient_traj: {self.get_name()}',
+                                  message=message, hardware_id=self.get_fully_qualified_name(),
+                                  values=[KeyValue(key=k, value=v) for k, v in pairs.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
 
     def stop_callback(self, request, response):
         """Answer ~/stop: end the run in progress."""

@@ -4,6 +4,7 @@ import math
 import threading
 import warnings
 
+import numpy as np
 import orient_traj as ot
 from orient_traj.errors import clip, fail, printable, shown
 from orient_traj.ros import compat
@@ -61,7 +62,8 @@ def _limit_text(what, unit):
 SPECS = {
     'start': ('euler_WUW(0, 0, 0)', _STRING,
               'Start orientation, e.g. euler_ZXZ(0, 3*pi/4, -pi/2); a 4x4 matrix(...) '
-              'also gives the start position', _ORIENTATION_TEXT, None),
+              'also gives the start position; current: where the last run ended',
+              _ORIENTATION_TEXT + ', or current', None),
     'goal': ('euler_WUW(0, 2.3562, -pi/2)', _STRING,
              'Goal orientation, same syntax as start', _ORIENTATION_TEXT, None),
     'waypoints': ([], _STRINGS,
@@ -96,6 +98,8 @@ SPECS = {
 }
 
 NAMES = tuple(SPECS)
+# The start text that stands for the last published orientation.
+CURRENT = 'current'
 ORIENTATIONS = ('start', 'goal')
 LIMITS = tuple(name for name, _, _ in PLAN_LIMITS)
 _TYPE_WORDS = {_STRING: 'a string', _DOUBLE: 'a double (e.g. 3.0)', _BOOL: 'a bool (true/false)',
@@ -340,7 +344,7 @@ def check(values):
              'all three are 0')
 
 
-def plan(values, *, start=None, goal=None):
+def plan(values, *, start=None, goal=None, current=None):
     """
     Plan the run the parameters describe, with the core.
 
@@ -350,6 +354,9 @@ def plan(values, *, start=None, goal=None):
         Every parameter of `NAMES` by name.
     start, goal : array_like, shape (4,), optional
         x, y, z, w quaternions replacing the `start` / `goal` parameters (the plan service).
+    current : array_like, shape (4,), optional
+        What ``start: current`` stands for: the last published orientation (None: before
+        any, the identity).
 
     Returns
     -------
@@ -366,6 +373,8 @@ def plan(values, *, start=None, goal=None):
 
     """
     check(values)
+    if start is None and values['start'].strip() == CURRENT:
+        start = np.array([0.0, 0.0, 0.0, 1.0]) if current is None else current
     # catch_warnings swaps process-wide state: one plan at a time across executor threads.
     with _PLANNING, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
@@ -450,7 +459,7 @@ def coerced(parameters):
     return [coerce(parameter) for parameter in parameters]
 
 
-def verdict(values, parameters, note):
+def verdict(values, parameters, note, current=None):
     """
     Judge setting `parameters` over the current `values`: an on-set parameters callback.
 
@@ -463,6 +472,8 @@ def verdict(values, parameters, note):
     note : callable
         Called with each of the core's notes on the new plan (a projected matrix, a
         gimbal lock), if it is accepted.
+    current : array_like, shape (4,), optional
+        What ``start: current`` stands for (see `plan`).
 
     Returns
     -------
@@ -473,7 +484,7 @@ def verdict(values, parameters, note):
     values = dict(values)
     values.update((p.name, p.value) for p in parameters if p.name in values)
     try:
-        _, notes = plan(values)
+        _, notes = plan(values, current=current)
     except ot.OrientationError as err:
         return SetParametersResult(successful=False, reason=str(err))
     for line in notes:

@@ -55,13 +55,86 @@ def refused(err):
         f': {clip(text)}' if text else '')
 
 
+class Program:
+    """
+    Which rows sample j of a run publishes, from sample `begin` on.
+
+    `head`'s rows once each, in order, then `cycle`'s repeated from `cycle_begin` (default
+    where the head ends). `cycle` ``()``: the run ends with the head; None: not known yet,
+    the head's last row is held (a goal at rest) until a program that knows it is adopted.
+
+    Parameters
+    ----------
+    begin : int
+        The first sample it decides.
+    head : sequence of dict
+        Rows as the Streamer's `forward` (``{'pose': ..., ...}``), played once.
+    cycle : sequence of dict or None
+        Rows repeated after the head, or ``()`` or None (see above).
+    cycle_begin : int, optional
+        The first sample of the first cycle (at or after the head's end).
+
+    """
+
+    def __init__(self, begin, head, cycle, cycle_begin=None):
+        self.begin = begin
+        self.head = tuple(head)
+        self.cycle = None if cycle is None else tuple(cycle)
+        self.head_end = begin + sum(len(rows['pose']) for rows in self.head)
+        self.cycle_begin = self.head_end if cycle_begin is None else max(cycle_begin,
+                                                                         self.head_end)
+        self.period = sum(len(rows['pose']) for rows in self.cycle or ())
+        #: The number of samples of the run, if it ends.
+        self.total = self.head_end if self.cycle == () else None
+
+    def sample(self, j):
+        """Return (rows, i) of sample `j` (at or after `begin`): row i of those rows."""
+        i = j - self.begin
+        for rows in self.head:
+            count = len(rows['pose'])
+            if i < count:
+                return rows, i
+            i -= count
+        if not self.period or j < self.cycle_begin:
+            rows = self.head[-1]
+            return rows, len(rows['pose']) - 1
+        i = (j - self.cycle_begin) % self.period
+        for rows in self.cycle:
+            count = len(rows['pose'])
+            if i < count:
+                return rows, i
+            i -= count
+        raise AssertionError('unreachable: i < period')
+
+
+class Proposal:
+    """
+    A program offered to a running `Streamer` from sample `valid_from` on.
+
+    Adopted just before sample `valid_from` is published, or refused if that sample has
+    gone out already, or if the run no longer follows `base` (the program it was planned
+    from, when given); `decided` is set then, and `first_ns` (the clock
+    once sample `valid_from` is published under it) when `published` is set.
+    """
+
+    def __init__(self, program, valid_from, base=None):
+        self.program = program
+        self.valid_from = valid_from
+        self.base = base
+        self.adopted = None
+        self.first_ns = None
+        self.decided = threading.Event()
+        self.published = threading.Event()
+
+
 class Streamer:
     """
     One run: sample j published at ``start + j/rate``, on its own thread.
 
     What is published next is `published` alone: sample j is `sample` (j); `step` publishes
     every sample due, or the next burst of a backlog; the thread (`start`) repeats it and
-    waits, until the run ends (`stop`, the goal of a ``once`` run, an error).
+    waits, until the run ends (`stop`, the goal of a ``once`` run, an error). What sample j
+    is may be changed while it runs, from a sample not yet published on (`propose`).
 
     Parameters
     ----------
@@ -96,13 +169,23 @@ class Streamer:
         self.forward = forward
         self.backward = backward
         self.count = len(forward['pose'])
-        self.total = self.count if values['mode'] == 'once' else None
+        mode = values['mode']
+        self.program = (Program(0, [forward], ()) if mode == 'once' else
+                        Program(0, [], [forward, backward] if mode == 'pingpong' else [forward]))
+        self.total = self.program.total
         self.schedule = messages.Schedule(start_ns, values['rate'])
         self.recorder = recorder
         #: Samples published so far: the index of the next one.
         self.published = 0
         #: Times a look at the clock found more than one sample due.
         self.late = 0
+        #: The most a sample went out after its stamp, ns (real time only).
+        self.max_lateness_ns = 0
+        #: Programs adopted while it ran.
+        self.retargets = 0
+        self._proposal = None
+        self._offers = threading.Lock()
+        self._first = None
         #: Why the run ended (``completed``, ``stopped``, ...), None while it runs.
         self.end = None
         self.thread = None
@@ -110,16 +193,64 @@ class Streamer:
         self._publish = publish
         self._logger = logger
         self._online = online
-        self._pingpong = values['mode'] == 'pingpong'
         # Behind schedule by more than a burst, the backlog goes out a burst at a time,
         # CATCH_UP times faster than the rate (see CATCH_UP).
         self._pause_s = BURST / (CATCH_UP * values['rate'])
         self._wake = threading.Event()
 
     def sample(self, j):
-        """Return (messages, row) of sample `j`: its row i of `forward` or `backward`."""
-        cycle, i = divmod(j, self.count)
-        return (self.backward if self._pingpong and cycle % 2 else self.forward), i
+        """Return (messages, row) of sample `j`: row i of the rows its program gives it."""
+        return self.program.sample(j)
+
+    def state(self, j):
+        """Return (position, q, ω, α) of sample `j`, from its rows' ``state`` (i)."""
+        rows, i = self.sample(j)
+        return rows['state'](i)
+
+    def propose(self, program, valid_from, base=None):
+        """
+        Offer `program` from sample `valid_from` on; return its `Proposal`.
+
+        The streaming thread decides before it publishes its next sample (a proposal
+        offered meanwhile replaces this one, which is then refused).
+        """
+        proposal = Proposal(program, valid_from, base)
+        with self._offers:
+            previous, self._proposal = self._proposal, proposal
+        if previous is not None:
+            previous.adopted = False
+            previous.decided.set()
+        if self.end is not None:
+            self._decide()
+        return proposal
+
+    def withdraw(self, proposal):
+        """Take back `proposal` if it is still offered (it is then refused)."""
+        with self._offers:
+            if self._proposal is not proposal:
+                return
+            self._proposal = None
+        proposal.adopted = False
+        proposal.decided.set()
+
+    def _decide(self, j=None):
+        # Before sample j is published: adopt what is offered from j on, refuse what is
+        # offered from a sample gone out already (j None: the run has ended, refuse it).
+        with self._offers:
+            proposal = self._proposal
+            if proposal is None or (j is not None and proposal.valid_from > j):
+                return
+            self._proposal = None
+        adopted = (j is not None and proposal.valid_from == j
+                   and (proposal.base is None or proposal.base is self.program))
+        proposal.adopted = adopted
+        if adopted:
+            self.program = proposal.program
+            self.total = proposal.program.total
+            # A new plan from valid_from on (not the cycle after one, offered later).
+            self.retargets += proposal.program.begin == proposal.valid_from
+            self._first = proposal
+        proposal.decided.set()
 
     def step(self):
         """
@@ -134,19 +265,35 @@ class Streamer:
         """
         clock = self._clock
         j = self.published
-        last = self.schedule.due(clock.now().nanoseconds)
+        now_ns = clock.now().nanoseconds
+        last = self.schedule.due(now_ns)
+        if self._proposal is not None:
+            self._decide(j)
         if self.total is not None:
             last = min(last, self.total - 1)
         if last > j:
             self.late += 1
+        if last >= j and not clock.ros_time_is_active:
+            self.max_lateness_ns = max(self.max_lateness_ns, now_ns - self.schedule.stamp(j))
         catching_up = last - j >= BURST and not clock.ros_time_is_active
         if catching_up:
             last = j + BURST - 1
         while j <= last:
+            if self._proposal is not None:
+                self._decide(j)
+                if self.total is not None:
+                    last = min(last, self.total - 1)
+                    if j > last:
+                        break
             rows, i = self.sample(j)
             stamp_ns = self.schedule.stamp(j)
             for topic in STREAMED:
                 self._publish(topic, rows[topic].stamped(i, stamp_ns), stamp_ns)
+            first = self._first
+            if first is not None and j >= first.valid_from:
+                self._first = None
+                first.first_ns = clock.now().nanoseconds
+                first.published.set()
             j += 1
             self.published = j
         if j == self.total:
@@ -199,6 +346,9 @@ class Streamer:
             # SIGINT may shut the context down under the thread before the node can stop it.
             self.end = f'ended by an error: {refused(err)}' if self._online() else 'shut down'
         finally:
+            self._decide()
+            if self._first is not None:
+                self._first.published.set()
             if self.recorder is not None:
                 self.recorder.close()
         self._say_end()

@@ -5,7 +5,8 @@ import warnings
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import orient_traj as ot
-from orient_traj import trajectory
+from orient_traj import interpolate, spline, trajectory
+from orient_traj.rotations.matrix import matrix_from_quaternion
 import pytest
 import quaternion  # numpy-quaternion: w, x, y, z order
 from scipy.spatial.transform import Rotation, Slerp
@@ -340,3 +341,106 @@ def test_least_time_from_a_fast_start_into_a_short_first_segment():
     traj = spline_plan(keys, rate=2000.0, max_jerk=limit, **state)
     assert traj.duration <= 1.0
     assert norms(traj.angular_jerk).max() <= limit * (1 + trajectory.LIMIT_TOLERANCE)
+
+
+# --- the least time of a moving start, against a brute-force search ----------------------------
+
+ARM = {'max_velocity': 3.0, 'max_acceleration': 10.0, 'max_jerk': 50.0}
+
+
+def moving_cases():
+    """Seeded states and goals as a replan meets them (and two with waypoints): (keys, ω, α)."""
+    rng = np.random.default_rng(23)
+    cases = []
+    for seed in range(4):
+        goal = Rotation.random(random_state=seed).as_quat()
+        keys = interpolate.shortest_path(np.array([[0.0, 0.0, 0.0, 1.0], goal]))
+        omega = rng.normal(size=3)
+        alpha = rng.normal(size=3)
+        cases.append((keys, omega * rng.uniform(0.5, 2.5) / norms(omega),
+                      alpha * rng.uniform(1.0, 6.0) / norms(alpha)))
+    for turns in ([[0.3, -0.2, 0.5], [0.4, 0.6, -0.1]], [[0.1, 0.0, 0.9], [-0.5, 0.3, 0.2],
+                                                         [0.2, 0.2, 0.2]]):
+        cases.append((chain(turns), np.array([0.8, -0.5, 0.2]), np.array([-2.0, 1.0, 3.0])))
+    return cases
+
+
+def keeps_the_limits(keys, span, omega, alpha, limits=ARM):
+    """Tell whether the spline over ``span`` keeps every limit on 4001 samples and its keys."""
+    curve = spline.Spline(keys, span, omega, alpha)
+    u = np.union1d(np.linspace(0.0, span, 4001), curve.knots)
+    _, *rates = curve.sample(u)
+    return all(norms(rate).max() <= limits[name] for rate, name in zip(rates, LIMITS))
+
+
+@pytest.mark.parametrize('case', range(6))
+def test_the_least_time_of_a_moving_start_is_within_1e_3_of_a_brute_force_search(case):
+    """
+    The span found keeps the limits 0.1 % longer; every span up to 0.1 % shorter breaks one.
+
+    The spans shorter are a fine scan from the direct angle at max_velocity (a bound of any
+    plan), sampled by Spline.sample densely, not by the search's own evaluation of the peaks.
+    """
+    keys, omega, alpha = moving_cases()[case]
+    path = trajectory._Path('spline', 'linear', keys, None, None, ARM, (omega, alpha))
+    least = path._moving_least()
+    assert keeps_the_limits(keys, least * (1 + 1e-3), omega, alpha)
+    lowest = path.least_bound()
+    scan = np.geomspace(lowest, least * (1 - 1e-3), max(2, int(np.log(least / lowest) / 2e-3)))
+    assert not any(keeps_the_limits(keys, span, omega, alpha) for span in scan)
+
+
+def test_the_least_time_of_a_moving_start_is_on_the_rate_grid_and_kept_by_plan():
+    """path.least_time rounds the search up to whole periods; plan() keeps every limit."""
+    keys, omega, alpha = moving_cases()[0]
+    path = trajectory._Path('spline', 'linear', keys, None, None, ARM, (omega, alpha))
+    span, phases = path.least_time(1000.0)
+    assert phases is None
+    assert span * 1000 == round(span * 1000) and span >= path._moving_least()
+    traj = plan(keys[0], keys[1], method='spline', rate=1000.0, initial_velocity=omega,
+                initial_acceleration=alpha, **ARM)
+    assert traj.duration == pytest.approx(span, abs=2e-3)
+    for name, rate in RATE_OF.items():
+        assert norms(getattr(traj, rate)).max() <= ARM[name] * (1 + trajectory.LIMIT_TOLERANCE)
+
+
+# --- the span's pieces: the chart of two keys, the peaks ---------------------------------------
+
+@pytest.mark.parametrize('angle', [0.0, 1e-9, 1e-4, 0.7, 3.1, np.pi])
+def test_the_chart_of_two_keys_is_that_of_the_general_one(angle):
+    """Two keys' turn, rotation and angle, in floats, are those of the array path to rounding."""
+    start = Rotation.from_euler('xyz', [0.3, -1.1, 2.0])
+    turn = Rotation.from_rotvec([0.6 * angle, 0.0, 0.8 * angle])
+    keys = interpolate.shortest_path(np.array([start.as_quat(), (start * turn).as_quat()]))
+    chart = spline.prepare(keys, np.zeros(3), np.zeros(3))
+    turns, fractions = spline._turns(keys)
+    np.testing.assert_allclose(chart.turns, turns, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(chart.rotations, matrix_from_quaternion(keys[:-1]), rtol=0,
+                               atol=1e-15)
+    np.testing.assert_allclose(chart.angles, norms(turns), rtol=0, atol=1e-15)
+    assert chart.angles[0] == pytest.approx(angle, abs=1e-14)
+    np.testing.assert_array_equal(chart.fractions, fractions)
+
+
+@pytest.mark.parametrize('case', range(6))
+def test_peaks_are_those_of_the_samples_and_between_them_closely(case):
+    """
+    On a grid, the peaks of every span are the largest norms of Spline.sample there.
+
+    ``between``: within 1e-4 of the peaks of 20 001 samples a segment, and never below the
+    grid's own.
+    """
+    keys, omega, alpha = moving_cases()[case]
+    spans = np.array([0.7, 1.3, 2.9])
+    count = 64
+    grid = spline.peaks(keys, spans, omega, alpha, count)
+    close = spline.peaks(keys, spans, omega, alpha, count, between=True)
+    for span, top, near in zip(spans, grid, close):
+        curve = spline.Spline(keys, span, omega, alpha)
+        knots = curve.knots
+        for samples, want, rtol in ((count, top, 1e-12), (20_001, near, 1e-4)):
+            u = np.concatenate([np.linspace(a, b, samples) for a, b in zip(knots[:-1],
+                                                                           knots[1:])])
+            _, *rates = curve.sample(u)
+            np.testing.assert_allclose(want, [norms(r).max() for r in rates], rtol=rtol)
+    assert (close >= grid).all()

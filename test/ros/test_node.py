@@ -441,26 +441,30 @@ def test_pingpong_goes_back_to_the_start_with_negated_twist(harness):
                                traj.angular_velocity[order] * sign[:, None], atol=1e-12)
 
 
-def test_stop_ends_a_run_and_start_restarts_it(harness):
+def test_stop_ends_a_run_and_start_during_it_follows_on_from_where_it_is(harness):
+    """~/start during a run no longer jumps back to start: one stream, on one grid."""
     h = harness(duration=5.0, rate=100.0)
     assert h.call(Trigger, 'stop', Trigger.Request()).message == 'no run in progress'
     h.start()
-    h.wait(lambda: h.node._run.published >= 5, 'the first run')
-    h.start()  # during the run: restarts it
-    h.wait(lambda: h.node._run.published >= 30, 'the second run')
+    # 20 samples in, a jump back to the start would turn about 0.1 rad in one step.
+    h.wait(lambda: h.node._run.published >= 20, 'the first run')
+    answer = h.call(Trigger, 'start', Trigger.Request())
+    assert answer.success and answer.message.startswith('run 1 follows '), answer.message
+    h.wait(lambda: h.node._run.published >= 60, 'the run going on')
     answer = h.call(Trigger, 'stop', Trigger.Request())
-    assert answer.success and answer.message.startswith('run 2 stopped after ')
-    second = int(answer.message.split()[-2])
+    assert answer.success and answer.message.startswith('run 1 stopped after ')
+    published = int(answer.message.split()[-2])
     count = h.settled()
+    assert count == published
     stamps = [nanoseconds(m.header) for m in h.received('pose')]
-    restart = next(i for i in range(1, len(stamps)) if stamps[i] - stamps[i - 1] != 10**7)
-    assert count - restart == second, 'the second run sends nothing after ~/stop'
-    assert stamps[:restart] == expected_stamps(stamps[0], 100.0, restart)
-    assert stamps[restart:] == expected_stamps(stamps[restart], 100.0, second)
-    poses = h.received('pose')
-    for first in (poses[0], poses[restart]):
-        o = first.pose.orientation
-        assert same_rotation([o.x, o.y, o.z, o.w], [0.0, 0.0, 0.0, 1.0])
+    assert stamps == expected_stamps(stamps[0], 100.0, count)
+    o = h.received('pose')[0].pose.orientation
+    assert same_rotation([o.x, o.y, o.z, o.w], [0.0, 0.0, 0.0, 1.0])
+    quats = np.array([[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+                       m.pose.orientation.w] for m in h.received('pose')])
+    # No jump: each step turns less than the run's largest rate allows in one period.
+    steps = 2 * np.arccos(np.clip(np.abs(np.sum(quats[1:] * quats[:-1], axis=1)), 0, 1))
+    assert steps.max() < 0.05
 
 
 def test_use_sim_time_stamps_follow_the_clock(harness):

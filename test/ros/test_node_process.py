@@ -17,7 +17,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import NODE, spun_client, wait as support_wait
+from support import call_service, NODE, spun_client, wait as support_wait
 import yaml
 
 CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config' / 'default.yaml'
@@ -37,19 +37,7 @@ wait = functools.partial(support_wait, timeout=20.0, poll=0.02)
 
 def call(client, srv_type, name, request, tries=1):
     """Call a service of the node; `tries` > 1 only where asking twice changes nothing."""
-    service = client.create_client(srv_type, f'/orient_traj/{name}')
-    try:
-        wait(service.service_is_ready, name)
-        for _ in range(tries):
-            future = service.call_async(request)
-            deadline = time.monotonic() + 20.0 / tries
-            while not future.done() and time.monotonic() < deadline:
-                time.sleep(0.02)
-            if future.done():
-                return future.result()
-        raise AssertionError(f'timed out waiting for the answer of {name}')
-    finally:
-        client.destroy_client(service)
+    return call_service(client, srv_type, f'/orient_traj/{name}', request, tries=tries)
 
 
 def launch(*ros_args):

@@ -222,3 +222,56 @@ def test_refused_keeps_our_reasons_and_names_other_failures():
     assert refused(RunError('the node is shutting down')) == 'the node is shutting down'
     assert refused(MemoryError()).startswith('not enough memory to build the run')
     assert refused(KeyError()) == 'the run could not be built: KeyError'
+
+
+def _rows(way, count):
+    return {topic: Rows(way, topic, count) for topic in TOPICS}
+
+
+def test_a_proposal_is_adopted_just_before_its_sample_and_the_run_goes_on_there():
+    """Samples before `valid_from` are the old program's; from it on, the new one's."""
+    from orient_traj.ros.streamer import Program
+    clock = Clock(START + 2 * PERIOD)
+    run, sent, _ = streamer('once', 10, clock)
+    run.step()  # samples 0..2 out
+    proposal = run.propose(Program(5, [_rows('splice', 4)], ()), 5)
+    clock.nanoseconds = START + 20 * PERIOD
+    while run.step() is not None:
+        pass
+    assert proposal.adopted and proposal.first_ns == clock.nanoseconds
+    assert samples(sent) == [('forward', i, START + i * PERIOD) for i in range(5)] + [
+        ('splice', i, START + (5 + i) * PERIOD) for i in range(4)]
+    assert run.end == 'completed' and run.published == 9 and run.retargets == 1
+
+
+def test_a_proposal_for_a_sample_gone_out_or_another_program_is_refused():
+    from orient_traj.ros.streamer import Program
+    clock = Clock(START + 4 * PERIOD)
+    run, sent, _ = streamer('once', 10, clock)
+    run.step()  # samples 0..4 out
+    late = run.propose(Program(3, [_rows('splice', 4)], ()), 3)
+    clock.nanoseconds += PERIOD
+    run.step()
+    assert late.decided.is_set() and late.adopted is False
+    stale = run.propose(Program(8, [_rows('splice', 4)], ()), 8,
+                        base=Program(0, [_rows('other', 10)], ()))
+    clock.nanoseconds = START + 20 * PERIOD
+    while run.step() is not None:
+        pass
+    assert stale.adopted is False and run.retargets == 0
+    assert [way for way, _, _ in samples(sent)] == ['forward'] * 10
+
+
+def test_a_head_without_its_cycle_holds_its_last_row_and_a_withdrawn_offer_is_refused():
+    from orient_traj.ros.streamer import Program
+    program = Program(4, [_rows('splice', 3)], None)
+    assert program.total is None
+    assert [program.sample(j)[1] for j in range(4, 10)] == [0, 1, 2, 2, 2, 2]
+    cycle = Program(4, [_rows('splice', 3)], [_rows('a', 2), _rows('b', 2)], cycle_begin=9)
+    assert [(rows['pose'].way, i) for rows, i in map(cycle.sample, range(6, 14))] == [
+        ('splice', 2), ('splice', 2), ('splice', 2), ('a', 0), ('a', 1), ('b', 0), ('b', 1),
+        ('a', 0)]
+    run, _, _ = streamer('loop', 10, Clock(START))
+    offer = run.propose(program, 4)
+    run.withdraw(offer)
+    assert offer.decided.is_set() and offer.adopted is False

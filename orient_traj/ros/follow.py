@@ -1,0 +1,491 @@
+"""
+Following goals while a run streams (README, Following goals): the node's planner thread.
+
+A goal (``~/goal``, or ``~/start`` while a run streams) is planned on a thread of its own,
+the newest first: a ``spline`` (`orient_traj.follow.Replan`) from the state of a sample the
+stream has not reached yet, k, to the goal at rest, within the node's limits, on the same
+stamp grid. It is offered to the run from sample k on (`Streamer.propose`); the streaming
+thread takes it before it publishes sample k, or refuses it if k is gone, and the planner
+tries again from a later sample. Then the plan is sampled whole, ``~/path`` and
+``~/markers`` are published again, the switch is logged and recorded, and a ``loop`` or
+``pingpong`` run gets its cycle with the new goal as the far end.
+"""
+import functools
+import math
+import multiprocessing
+import threading
+import time
+
+import numpy as np
+import orient_traj as ot
+from orient_traj import follow
+from orient_traj.bag.recorder import retarget_record
+from orient_traj.errors import fail
+from orient_traj.follow import keys_of, Replan
+from orient_traj.ros import messages
+from orient_traj.ros.streamer import Program, refused, RunError
+from orient_traj.text import format_orientation
+
+NS_PER_S = messages.NS_PER_S
+# Messages made at once of a followed plan: its first ones are needed within a sample.
+SPLICE_CHUNK = 16
+# How far off unit a goal's quaternion may be.
+UNIT_TOLERANCE = 1e-2
+# The planning time first assumed (ns), and the least: each plan is offered from the first
+# sample due after the time most (nine in ten) of the last plans took, with a margin; an
+# offer too late for its sample is planned again from a later one.
+FIRST_BUDGET_NS = 2_000_000
+MIN_BUDGET_NS = 500_000
+RECENT = 32
+MARGIN = 1.25
+# How long the planner waits for the streaming thread to take or refuse an offer, s
+# beyond the sample it is for.
+DECIDE_TIMEOUT_S = 1.0
+# Where no plan from the next sample's state keeps the limits, samples this much later, then
+# twice, four times... as much, are tried, up to the horizon; the first good one is then
+# found to within the finest step (s).
+FEASIBLE_STEP_S = 0.005
+FEASIBLE_FINEST_S = 0.001
+FEASIBLE_HORIZON_S = 60.0
+# How often the planner, waiting for the run to take an offer, looks for a newer goal, s.
+DECIDE_POLL_S = 0.005
+# Samples of a plan the planner process sends with it: the rest are made in the node.
+FIRST_SAMPLES = 64
+# How long the node waits for its planner process to answer, s (it answers in a few ms;
+# at its start, once it has imported numpy).
+PLANNER_TIMEOUT_S = 20.0
+
+
+def goal_of(msg, frame_id):
+    """
+    Return the unit quaternion (x, y, z, w) of a ``~/goal`` PoseStamped, or refuse it.
+
+    Raises
+    ------
+    OrientationError
+        ``~/goal: <rule>: <value>`` for a frame other than `frame_id` (empty is taken as
+        it), or a quaternion that is not finite, all zeros, or off unit by more than 1e-2.
+
+    """
+    frame = msg.header.frame_id
+    if frame and frame != frame_id:
+        fail('~/goal', f'header.frame_id must be empty or {frame_id!r}', repr(frame))
+    o = msg.pose.orientation
+    q = np.array([o.x, o.y, o.z, o.w], dtype=float)
+    shown = f'x={o.x!r}, y={o.y!r}, z={o.z!r}, w={o.w!r}'
+    if not np.isfinite(q).all():
+        fail('~/goal', 'pose.orientation must be finite', shown)
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1) > UNIT_TOLERANCE:
+        fail('~/goal', f'pose.orientation must be a unit quaternion (|norm - 1| <= '
+             f'{UNIT_TOLERANCE:g})', f'{shown} (norm {norm:.6g})')
+    return q / norm
+
+
+class _Column:
+    """Columns ``a:b`` of a plan's samples, sliced as an (N, k) array; made as asked for."""
+
+    ndim = 2
+
+    def __init__(self, sampler, name, width):
+        self._sampler, self._name, self.shape = sampler, name, (sampler.count, width)
+
+    def __len__(self):
+        return self.shape[0]
+
+    def __getitem__(self, part):
+        return self._sampler.rows(part.start or 0, part.stop)[self._name]
+
+
+class _Sampler:
+    """The samples of a `Replan` a block at a time, the last block kept for every topic."""
+
+    def __init__(self, replan, position):
+        self.replan, self.count, self.position = replan, replan.count, position
+        self._block = (None, None, None)
+
+    def rows(self, first, stop):
+        stop = self.count if stop is None else min(stop, self.count)
+        begin, end, block = self._block
+        if begin != first or end != stop:
+            _, q, omega, alpha, _ = self.replan.sample(first, stop)
+            block = {'q': q, 'omega': omega, 'alpha': alpha,
+                     'position': np.tile(self.position, (stop - first, 1))}
+            self._block = (first, stop, block)
+        return block
+
+    def state(self, i):
+        row = self.rows(i, i + 1)
+        return self.position, row['q'][0], row['omega'][0], row['alpha'][0]
+
+
+def splice_rows(replan, position, frame_id):
+    """Return the rows (as `messages.stream` does) of a followed plan, sampled as published."""
+    sampler = _Sampler(replan, np.asarray(position, dtype=float))
+    q, omega = _Column(sampler, 'q', 4), _Column(sampler, 'omega', 3)
+    position = _Column(sampler, 'position', 3)
+    chunk = SPLICE_CHUNK
+    return {
+        'pose': messages.Serialized(messages.PoseStamped, frame_id, messages.POSE_FIELDS,
+                                    position, q, chunk=chunk),
+        'orientation': messages.Serialized(messages.QuaternionStamped, frame_id,
+                                           messages.ORIENTATION_FIELDS, q, chunk=chunk),
+        'twist': messages.Serialized(messages.TwistStamped, frame_id, messages.TWIST_FIELDS,
+                                     omega, chunk=chunk),
+        'state': sampler.state,
+    }
+
+
+class Remote:
+    """
+    A plan made by the planner process: its first samples as sent, the rest made here.
+
+    Has what the node uses of a `Replan`: ``count``, ``duration``, ``least``, ``keys``,
+    ``sample`` and ``fill``. The rest is planned again in this process over the same
+    duration (no search: the same code on the same inputs gives the same samples).
+    """
+
+    def __init__(self, request, duration, least, first):
+        self._request = request
+        self.rate = request[4]
+        self.duration, self.least = duration, least
+        self.count = round(duration * self.rate) + 1
+        self.keys = keys_of(request[0], request[3])
+        self._first = first
+        self._local = None
+
+    def _replan(self):
+        if self._local is None:
+            orientation, velocity, acceleration, goal, rate = self._request[:5]
+            self._local = Replan(orientation, velocity, acceleration, goal, rate,
+                                 duration=self.duration)
+        return self._local
+
+    def sample(self, first, stop):
+        """Return samples ``first`` to ``stop - 1`` as `Replan.sample` does."""
+        stop = min(stop, self.count)
+        if stop <= len(self._first[0]):
+            return tuple(part[first:stop] for part in self._first)
+        return self._replan().sample(first, stop)
+
+    def fill(self):
+        """Sample the whole plan (once), as `Replan.fill` does."""
+        return self._replan().fill()
+
+
+class Planner:
+    """
+    A process of its own that plans goals (`orient_traj.follow.serve`), one at a time.
+
+    Planning in the node's process would share Python's global lock with the streaming
+    thread and the executor: each plan took several times as long there.
+    """
+
+    def __init__(self):
+        context = multiprocessing.get_context('spawn')
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=follow.serve, args=(child,),
+                                        name='orient_traj planner', daemon=True)
+        self._process.start()
+        child.close()
+
+    def plan(self, orientation, velocity, acceleration, goal, rate, duration, limits):
+        """
+        Return a `Remote` plan, or None where no plan from this state keeps the limits.
+
+        Raises
+        ------
+        OrientationError
+            The goal cannot be reached within the limits in 24 h.
+        RunError
+            The planner process failed or did not answer.
+
+        """
+        request = (np.asarray(orientation, dtype=float), np.asarray(velocity, dtype=float),
+                   np.asarray(acceleration, dtype=float), np.asarray(goal, dtype=float),
+                   float(rate), duration, limits)
+        try:
+            self._connection.send(request + (FIRST_SAMPLES,))
+            if not self._connection.poll(PLANNER_TIMEOUT_S):
+                raise RunError(f'the planner process did not answer in {PLANNER_TIMEOUT_S:g} s')
+            answer = self._connection.recv()
+        except (EOFError, OSError) as err:
+            raise RunError(f'the planner process is gone ({type(err).__name__})') from None
+        if answer[0] == 'ok':
+            return Remote(request, *answer[1:])
+        if answer[0] == 'refused':
+            if answer[1].startswith('goal'):
+                raise ot.OrientationError(answer[1])
+            return None
+        raise RunError(f'the planner process failed: {answer[1]}')
+
+    def close(self):
+        """End the process."""
+        try:
+            self._connection.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        # It keeps nothing: one still starting (importing numpy) is not waited for.
+        self._process.join(0.2)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
+        self._connection.close()
+
+
+class _Superseded(Exception):
+    """A newer goal came while this one was planned."""
+
+
+class Request:
+    """A goal to follow: where it came from, when, and (once done) what became of it."""
+
+    def __init__(self, goal, source, received_ns, arrived):
+        self.goal, self.source, self.received_ns, self.arrived = goal, source, received_ns, \
+            arrived
+        self.success = None
+        self.message = ''
+        self.done = threading.Event()
+
+    def finish(self, success, message):
+        self.success, self.message = success, message
+        self.done.set()
+
+
+class Follower:
+    """
+    The planner thread of a node: follows the newest goal it is given (`follow`).
+
+    Parameters
+    ----------
+    node : orient_traj.ros.node.OrientTrajNode
+        Whose run is followed (its ``_run``, ``values``, ``start_run``, clock, logger).
+
+    """
+
+    def __init__(self, node):
+        self._node = node
+        self._lock = threading.Lock()
+        self._request = None
+        self._wake = threading.Event()
+        self._closed = False
+        self._recent = []
+        self._planner = Planner()
+        #: Goals replaced by a newer one before they were planned.
+        self.superseded = 0
+        self.thread = threading.Thread(target=self._loop, name='orient_traj follow',
+                                       daemon=True)
+        self.thread.start()
+
+    def follow(self, goal, source, received_ns):
+        """Queue `goal` (unit x, y, z, w) to follow, in place of any not yet planned."""
+        request = Request(goal, source, received_ns, time.monotonic())
+        with self._lock:
+            previous, self._request = self._request, request
+        if previous is not None:
+            self.superseded += 1
+            previous.finish(False, 'replaced by a newer goal before it was planned')
+        self._wake.set()
+        return request
+
+    def close(self):
+        """End the thread (a request being planned is finished first)."""
+        self._closed = True
+        self._wake.set()
+        self.thread.join()
+        self._planner.close()
+
+    def _take(self):
+        with self._lock:
+            request, self._request = self._request, None
+        return request
+
+    def _pending(self):
+        return self._request is not None
+
+    def _loop(self):
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            if self._closed:
+                request = self._take()
+                if request is not None:
+                    request.finish(False, 'the node is shutting down')
+                return
+            request = self._take()
+            if request is None:
+                continue
+            try:
+                request.finish(True, self._follow(request))
+            except Exception as err:  # noqa: B902 - the run and the node go on
+                text = refused(err)
+                self._node.get_logger().error(f'goal from {_source(request)} refused: {text}')
+                request.finish(False, text)
+
+    # -- one goal -----------------------------------------------------------------------
+
+    def _budget_ns(self):
+        if not self._recent:
+            return FIRST_BUDGET_NS
+        return max(MIN_BUDGET_NS, int(np.percentile(self._recent, 90) * MARGIN))
+
+    def _follow(self, request):
+        node = self._node
+        run = node._run
+        if run is None or run.end is not None or not run.thread.is_alive():
+            return node.start_run(goal=request.goal, source=request.source)
+        values = node.values()
+        limits = {name: values[name] or None for name in ('max_velocity', 'max_acceleration',
+                                                          'max_jerk')}
+        clock = node.get_clock()
+        while True:
+            if self._closed:
+                return 'the node is shutting down'
+            if self._pending():
+                return 'replaced by a newer goal'
+            began = time.perf_counter_ns()
+            # What the run will publish, as it is now: the offer holds only if it still is.
+            base = run.program
+            plan = functools.partial(self._plan_from, self._planner, base, request.goal,
+                                     run.values['rate'], values['duration'] or None, limits)
+            now = clock.now().nanoseconds
+            first = max(run.published, run.schedule.due(now + self._budget_ns()) + 1)
+            try:
+                found = self._first_feasible(run, first, plan)
+            except _Superseded:
+                return 'replaced by a newer goal'
+            if found is None:
+                # The run reaches its goal before a plan from its states keeps the limits:
+                # follow from there, at rest.
+                run.thread.join()
+                return node.start_run(goal=request.goal, source=request.source)
+            k, replan, state = found
+            rows = splice_rows(replan, state[0], values['frame_id'])
+            cycle = () if run.values['mode'] == 'once' else None
+            proposal = run.propose(Program(k, [rows], cycle), k, base)
+            if k == first:
+                self._took(time.perf_counter_ns() - began)
+            if not self._decided(run, proposal, k):
+                if run.end is not None:
+                    return node.start_run(goal=request.goal, source=request.source)
+                if self._pending():
+                    return 'replaced by a newer goal'
+                continue
+            # Where the plan had to wait for a state it could start from, the latency counts
+            # from the sample before that state.
+            then_ns = request.received_ns if k == first else max(
+                request.received_ns, int(run.schedule.stamp(k - 1)))
+            return self._switched(request, run, k, replan, proposal, state, then_ns, values)
+
+    @staticmethod
+    def _plan_from(planner, program, goal, rate, duration, limits, k):
+        """Plan from sample `k`'s state: (plan, state), or None where none keeps the limits."""
+        rows, i = program.sample(k)
+        state = rows['state'](i)
+        remote = planner.plan(state[1], state[2], state[3], goal, rate, duration, limits)
+        return None if remote is None else (remote, state)
+
+    def _first_feasible(self, run, first, plan):
+        """
+        Find the first sample from `first` on that a plan can start from: (k, replan, state).
+
+        The run's plan is known ahead: samples further and further on are tried (5 ms, 10,
+        20, ... later), then the first good one is narrowed down to a ms by halving. None if
+        the run ends first.
+        """
+        found = plan(first)
+        if found is not None:
+            return (first, *found)
+        rate = run.values['rate']
+        step = max(1, round(rate * FEASIBLE_STEP_S))
+        finest = max(1, round(rate * FEASIBLE_FINEST_S))
+        end = run.total if run.total is not None else first + round(rate * FEASIBLE_HORIZON_S)
+        bad, k = first, first + step
+        while k < end:
+            if self._pending() or self._closed:
+                raise _Superseded
+            found = plan(k)
+            if found is not None:
+                good = (k, *found)
+                while good[0] - bad > finest:
+                    mid = (bad + good[0]) // 2
+                    found = plan(mid)
+                    if found is None:
+                        bad = mid
+                    else:
+                        good = (mid, *found)
+                return good
+            bad, k, step = k, k + step, step * 2
+        if run.total is None:
+            raise RunError('no plan from the states of the next '
+                           f'{FEASIBLE_HORIZON_S:g} s keeps the limits')
+        return None
+
+    def _decided(self, run, proposal, k):
+        """Wait until the run takes or refuses `proposal`; withdraw it for a newer goal."""
+        clock = self._node.get_clock()
+        deadline = time.monotonic() + DECIDE_TIMEOUT_S + max(
+            0.0, (run.schedule.stamp(k) - clock.now().nanoseconds) / NS_PER_S)
+        while not proposal.decided.wait(DECIDE_POLL_S):
+            if self._pending() or self._closed or time.monotonic() > deadline:
+                run.withdraw(proposal)
+                proposal.decided.wait()
+                break
+        return bool(proposal.adopted)
+
+    def _took(self, ns):
+        self._recent.append(ns)
+        del self._recent[:-RECENT]
+
+    def _switched(self, request, run, k, replan, proposal, state, then_ns, values):
+        node = self._node
+        proposal.published.wait(replan.duration + DECIDE_TIMEOUT_S)
+        latency_ms = math.nan if proposal.first_ns is None else \
+            (proposal.first_ns - then_ns) / 1e6
+        waited_ms = (then_ns - request.received_ns) / 1e6
+        goal_text = format_orientation(replan.keys[1])
+        position, q, omega, alpha = state
+        name, record = retarget_record(
+            run.retargets, source=request.source, received_ns=request.received_ns,
+            stamp_ns=run.schedule.stamp(k), sample=k,
+            latency_ms=0.0 if math.isnan(latency_ms) else latency_ms, waited_ms=waited_ms,
+            orientation=q,
+            velocity=omega, acceleration=alpha, goal=replan.keys[1],
+            duration=replan.duration, samples=replan.count)
+        if run.recorder is not None:
+            run.recorder.add_metadata(name, record)
+        message = (f'run {run.number} follows {goal_text} from sample {k} '
+                   f'(|w| {np.linalg.norm(omega):.3g} rad/s): {replan.count} samples over '
+                   f'{replan.duration:g} s' + (' (least time)' if replan.least else '') +
+                   (f', first out {latency_ms:.3f} ms after the goal arrived' if not waited_ms
+                    else f", first out {latency_ms:.3f} ms after a plan from the stream's "
+                    f'state could keep the limits, {waited_ms:.1f} ms after the goal arrived'))
+        node.get_logger().info(message)
+        node.followed(request.goal)
+        if not self._pending():
+            _, quats, _, _, _ = replan.fill()
+            stamps = run.schedule.stamp(np.arange(k, k + replan.count))
+            node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats, stamps)
+        if run.values['mode'] != 'once' and not self._pending():
+            self._cycle(run, k, rows_of(run, k), values, replan.keys[1])
+        return message
+
+    def _cycle(self, run, k, splice, values, goal):
+        """Give a loop or pingpong run its cycle with `goal` as the far end."""
+        node = self._node
+        forward, backward = node.cycle_rows(values, goal)
+        cycle = [backward, forward] if run.values['mode'] == 'pingpong' else [forward]
+        head_end = k + len(splice['pose'])
+        if not self._pending() and run.end is None:
+            # Taken when the stream reaches it; a newer goal's offer replaces it.
+            begin = max(head_end, run.published + 1)
+            run.propose(Program(k, [splice], cycle, cycle_begin=begin), begin, run.program)
+
+
+def rows_of(run, k):
+    """Return the rows sample `k` of `run` is published from."""
+    return run.sample(k)[0]
+
+
+def _source(request):
+    return '~/goal' if request.source == 'goal' else '~/start'

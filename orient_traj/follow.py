@@ -181,11 +181,11 @@ def serve(connection):
     """
     Plan over a pipe until it closes or brings None (a planner process's loop).
 
-    Each request is ``(orientation, velocity, acceleration, goal, rate, duration, limits,
-    first)``; the answer ``('ok', duration, least, samples)`` with :meth:`Replan.sample`
-    ``(0, first)``, or ``('refused', line)`` for an OrientationError, ``('error', line)``
-    for anything else. Planning in a process of its own keeps it off the streaming
-    process's global lock.
+    Each request is ``(number, orientation, velocity, acceleration, goal, rate, duration,
+    limits, first)``; the answer ``(number, 'ok', duration, least, samples)`` with
+    :meth:`Replan.sample` ``(0, first)``, or ``(number, 'refused', line)`` for an
+    OrientationError, ``(number, 'error', line)`` for anything else. Planning in a process
+    of its own keeps it off the streaming process's global lock.
     """
     try:
         # Named in ps and top (Linux; 15 characters at most), beside the node.
@@ -200,14 +200,14 @@ def serve(connection):
             return
         if request is None:
             return
-        *state, rate, duration, limits, first = request
+        number, *state, rate, duration, limits, first = request
         try:
             replan = Replan(*state, rate, duration=duration, limits=limits)
-            answer = ('ok', replan.duration, replan.least, replan.sample(0, first))
+            answer = (number, 'ok', replan.duration, replan.least, replan.sample(0, first))
         except OrientationError as err:
-            answer = ('refused', str(err))
+            answer = (number, 'refused', str(err))
         except Exception as err:  # noqa: B902 - the answer says what went wrong
-            answer = ('error', f'{type(err).__name__}: {err}')
+            answer = (number, 'error', f'{type(err).__name__}: {err}')
         try:
             connection.send(answer)
         except (BrokenPipeError, OSError):

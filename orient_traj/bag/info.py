@@ -4,9 +4,9 @@ Summarize a bag like ``ros2 bag info``, and rebuild what a killed run did not fi
 ``info(path)`` returns the summary text: files, size, storage, distro, duration,
 start/end, message counts and types per topic, every MCAP metadata record (the run's
 parameters are in ``orient_traj``) but the retargets, which are one table of their own
-(time from the bag's first message, sample, source, latency, speed, goal), and a warning
-when the file was cut short, ``metadata.yaml`` is missing or disagrees, or a retarget record
-is malformed.  ``reindex(path)`` repairs a bag directory:
+(time from the bag's first message, sample, source, latency, wait, speed, goal), and a
+warning when the file was cut short, ``metadata.yaml`` is missing or disagrees, or a
+retarget record is malformed.  ``reindex(path)`` repairs a bag directory:
 a file that ends before its summary is rewritten from its readable records (the original
 is kept beside it as ``<file>.truncated``), then ``metadata.yaml`` is written again from
 what the files hold, as rosbag2 writes it.
@@ -38,8 +38,8 @@ MAX_RETARGET_ROWS = 10_000
 MAX_RETARGET_WARNINGS = 10
 # The longest goal text shown in the retargets table, in characters.
 MAX_GOAL_CHARS = 120
-RETARGET_COLUMNS = ('#', 't (s)', 'sample', 'source', 'latency (ms)', '|ω| from (rad/s)',
-                    'goal')
+RETARGET_COLUMNS = ('#', 't (s)', 'sample', 'source', 'latency (ms)', 'waited (ms)',
+                    '|ω| from (rad/s)', 'goal')
 
 
 def _size(nbytes):
@@ -108,7 +108,7 @@ def _retarget_lines(reader):
     if retargets:
         rows = [RETARGET_COLUMNS] + [
             (str(item.number), _offset(item.stamp_ns, reader.start_ns), str(item.sample),
-             item.source, f'{item.latency_ms:.3f}',
+             item.source, f'{item.latency_ms:.3f}', f'{item.waited_ms:.3f}',
              f'{math.hypot(*item.from_velocity):.6g}',
              clip(_shown(item.goal), MAX_GOAL_CHARS))
             for item in retargets[:MAX_RETARGET_ROWS]]

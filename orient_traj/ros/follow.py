@@ -20,7 +20,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj import follow
 from orient_traj.bag.recorder import retarget_record
-from orient_traj.errors import fail
+from orient_traj.errors import clip, fail, shown
 from orient_traj.follow import keys_of, Replan
 from orient_traj.ros import messages
 from orient_traj.ros.streamer import Program, refused, RunError
@@ -69,16 +69,16 @@ def goal_of(msg, frame_id):
     """
     frame = msg.header.frame_id
     if frame and frame != frame_id:
-        fail('~/goal', f'header.frame_id must be empty or {frame_id!r}', repr(frame))
+        fail('~/goal', f'header.frame_id must be empty or {shown(frame_id)}', shown(frame))
     o = msg.pose.orientation
     q = np.array([o.x, o.y, o.z, o.w], dtype=float)
-    shown = f'x={o.x!r}, y={o.y!r}, z={o.z!r}, w={o.w!r}'
+    written = f'x={o.x!r}, y={o.y!r}, z={o.z!r}, w={o.w!r}'
     if not np.isfinite(q).all():
-        fail('~/goal', 'pose.orientation must be finite', shown)
+        fail('~/goal', 'pose.orientation must be finite', written)
     norm = float(np.linalg.norm(q))
     if abs(norm - 1) > UNIT_TOLERANCE:
         fail('~/goal', f'pose.orientation must be a unit quaternion (|norm - 1| <= '
-             f'{UNIT_TOLERANCE:g})', f'{shown} (norm {norm:.6g})')
+             f'{UNIT_TOLERANCE:g})', f'{written} (norm {norm:.6g})')
     return q / norm
 
 
@@ -182,6 +182,11 @@ class Planner:
     """
 
     def __init__(self):
+        self._asked = 0
+        self._closed = False
+        self._start()
+
+    def _start(self):
         context = multiprocessing.get_context('spawn')
         self._connection, child = context.Pipe()
         self._process = context.Process(target=follow.serve, args=(child,),
@@ -204,23 +209,39 @@ class Planner:
         request = (np.asarray(orientation, dtype=float), np.asarray(velocity, dtype=float),
                    np.asarray(acceleration, dtype=float), np.asarray(goal, dtype=float),
                    float(rate), duration, limits)
+        self._asked += 1
+        deadline = time.monotonic() + PLANNER_TIMEOUT_S
         try:
-            self._connection.send(request + (FIRST_SAMPLES,))
-            if not self._connection.poll(PLANNER_TIMEOUT_S):
-                raise RunError(f'the planner process did not answer in {PLANNER_TIMEOUT_S:g} s')
-            answer = self._connection.recv()
+            self._connection.send((self._asked,) + request + (FIRST_SAMPLES,))
+            while True:
+                # The answer to this request: one to an earlier request that timed out is
+                # dropped.
+                if self._closed:
+                    raise RunError('the node is shutting down')
+                if time.monotonic() > deadline:
+                    raise RunError('the planner process did not answer in '
+                                   f'{PLANNER_TIMEOUT_S:g} s')
+                if self._connection.poll(DECIDE_POLL_S):
+                    number, *answer = self._connection.recv()
+                    if number == self._asked:
+                        break
         except (EOFError, OSError) as err:
-            raise RunError(f'the planner process is gone ({type(err).__name__})') from None
+            # Gone: the next request starts another.
+            self._process.join(0.2)
+            self._start()
+            raise RunError(f'the planner process had ended ({type(err).__name__}); '
+                           'another is started') from None
         if answer[0] == 'ok':
             return Remote(request, *answer[1:])
         if answer[0] == 'refused':
             if answer[1].startswith('goal'):
                 raise ot.OrientationError(answer[1])
             return None
-        raise RunError(f'the planner process failed: {answer[1]}')
+        raise RunError(f'the planner process failed: {clip(" ".join(answer[1].split()))}')
 
     def close(self):
         """End the process."""
+        self._closed = True
         try:
             self._connection.send(None)
         except (BrokenPipeError, OSError):
@@ -248,8 +269,9 @@ class Request:
         self.done = threading.Event()
 
     def finish(self, success, message):
-        self.success, self.message = success, message
-        self.done.set()
+        if not self.done.is_set():
+            self.success, self.message = success, message
+            self.done.set()
 
 
 class Follower:
@@ -291,6 +313,7 @@ class Follower:
     def close(self):
         """End the thread (a request being planned is finished first)."""
         self._closed = True
+        self._planner._closed = True
         self._wake.set()
         self.thread.join()
         self._planner.close()
@@ -334,7 +357,9 @@ class Follower:
         run = node._run
         if run is None or run.end is not None or not run.thread.is_alive():
             return node.start_run(goal=request.goal, source=request.source)
-        values = node.values()
+        # The run keeps its grid, frame and mode; the limits and duration are the current.
+        values = dict(node.values(), rate=run.values['rate'], mode=run.values['mode'],
+                      frame_id=run.values['frame_id'])
         limits = {name: values[name] or None for name in ('max_velocity', 'max_acceleration',
                                                           'max_jerk')}
         clock = node.get_clock()
@@ -357,8 +382,11 @@ class Follower:
             if found is None:
                 # The run reaches its goal before a plan from its states keeps the limits:
                 # follow from there, at rest.
-                run.thread.join()
-                return node.start_run(goal=request.goal, source=request.source)
+                while run.thread.is_alive():
+                    if self._closed or self._pending():
+                        return 'replaced by a newer goal'
+                    run.thread.join(DECIDE_POLL_S)
+                return self._from_rest(run, request)
             k, replan, state = found
             rows = splice_rows(replan, state[0], values['frame_id'])
             cycle = () if run.values['mode'] == 'once' else None
@@ -367,9 +395,11 @@ class Follower:
                 self._took(time.perf_counter_ns() - began)
             if not self._decided(run, proposal, k):
                 if run.end is not None:
-                    return node.start_run(goal=request.goal, source=request.source)
+                    return self._from_rest(run, request)
                 if self._pending():
                     return 'replaced by a newer goal'
+                # Too late for its sample: plan further ahead from now on.
+                self._took(2 * self._budget_ns())
                 continue
             # Where the plan had to wait for a state it could start from, the latency counts
             # from the sample before that state.
@@ -377,12 +407,21 @@ class Follower:
                 request.received_ns, int(run.schedule.stamp(k - 1)))
             return self._switched(request, run, k, replan, proposal, state, then_ns, values)
 
+    def _from_rest(self, run, request):
+        """Follow the goal with a new run where `run` has completed; else say why not."""
+        if run.end != 'completed':
+            return f'run {run.number} {run.end}: the goal is not followed'
+        return self._node.start_run(goal=request.goal, source=request.source)
+
     @staticmethod
     def _plan_from(planner, program, goal, rate, duration, limits, k):
         """Plan from sample `k`'s state: (plan, state), or None where none keeps the limits."""
         rows, i = program.sample(k)
         state = rows['state'](i)
         remote = planner.plan(state[1], state[2], state[3], goal, rate, duration, limits)
+        if remote is not None and remote.count > ot.MAX_SAMPLES:
+            fail('goal', f'must be reachable within {ot.MAX_SAMPLES} samples',
+                 f'{remote.count} samples at {rate:g} Hz')
         return None if remote is None else (remote, state)
 
     def _first_feasible(self, run, first, plan):
@@ -467,7 +506,12 @@ class Follower:
             stamps = run.schedule.stamp(np.arange(k, k + replan.count))
             node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats, stamps)
         if run.values['mode'] != 'once' and not self._pending():
-            self._cycle(run, k, rows_of(run, k), values, replan.keys[1])
+            request.finish(True, message)
+            try:
+                self._cycle(run, k, rows_of(run, k), values, replan.keys[1])
+            except Exception as err:  # noqa: B902 - the switch stands; the run holds the goal
+                node.get_logger().error(f'run {run.number} holds the goal: its '
+                                        f'{run.values["mode"]} cycle failed: {refused(err)}')
         return message
 
     def _cycle(self, run, k, splice, values, goal):
@@ -476,10 +520,13 @@ class Follower:
         forward, backward = node.cycle_rows(values, goal)
         cycle = [backward, forward] if run.values['mode'] == 'pingpong' else [forward]
         head_end = k + len(splice['pose'])
-        if not self._pending() and run.end is None:
+        base = run.program
+        while not self._pending() and not self._closed and run.end is None:
             # Taken when the stream reaches it; a newer goal's offer replaces it.
             begin = max(head_end, run.published + 1)
-            run.propose(Program(k, [splice], cycle, cycle_begin=begin), begin, run.program)
+            proposal = run.propose(Program(k, [splice], cycle, cycle_begin=begin), begin, base)
+            if self._decided(run, proposal, begin) or run.program is not base:
+                return
 
 
 def rows_of(run, k):

@@ -221,9 +221,11 @@ class OrientTrajNode(parameters.Gate, Node):
     def current(self):
         """Return the last published orientation (x, y, z, w), or None before any sample."""
         run = self._last_run
-        if run is None or run.published == 0:
+        last = None if run is None else run.last
+        if last is None:
             return None
-        return np.array(run.state(run.published - 1)[1], dtype=float)
+        rows, i = last
+        return np.array(rows['state'](i)[1], dtype=float)
 
     def _resolved(self, values):
         """Return `values` with ``start: current`` written as the orientation it stands for."""
@@ -335,9 +337,10 @@ class OrientTrajNode(parameters.Gate, Node):
             self._publish('path', data, start_ns)
             del data
             self._publish('markers', markers.stamped([start_ns]), start_ns)
-            self._run = self._last_run = run
             self._late_reported = 0
             run.start()
+            # Once its thread runs: the follower of goals plans from a running run only.
+            self._run = self._last_run = run
         message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
                    f'over {duration:g} s, mode {values["mode"]}')
         if goal is not None:
@@ -377,7 +380,13 @@ class OrientTrajNode(parameters.Gate, Node):
 
     def cycle_rows(self, values, goal):
         """Return the (forward, backward) rows of the run's cycle with `goal` as its end."""
-        traj, _ = parameters.plan(values, goal=goal, current=self.current())
+        run = self._run
+        # start: current stands for where the run itself began, not where it is now.
+        began = None if run is None else np.array(run.forward['state'](0)[1], dtype=float)
+        traj, _ = parameters.plan(values, goal=goal, current=began)
+        if traj.quaternions[-1] @ goal < 0:
+            # The sign the followed plan ends with: no flip of q at the hand-over.
+            traj.quaternions *= -1
         frame_id = values['frame_id']
         return messages.stream(traj, frame_id), messages.stream(traj, frame_id, reverse=True)
 
@@ -421,10 +430,11 @@ class OrientTrajNode(parameters.Gate, Node):
 
         """
         self._jump_handle.unregister()
-        self._follower.close()
         with self._control:
             self._closing = True
             self._end_run('shut down')
+        # After the run: a goal being planned finds it ended, and starts none.
+        self._follower.close()
         self._plan_server.close()
         super().destroy_node()
 

@@ -90,6 +90,8 @@ class Program:
     def sample(self, j):
         """Return (rows, i) of sample `j` (at or after `begin`): row i of those rows."""
         i = j - self.begin
+        if i < 0:
+            raise IndexError(f'sample {j} is before the program begins, at {self.begin}')
         for rows in self.head:
             count = len(rows['pose'])
             if i < count:
@@ -183,6 +185,8 @@ class Streamer:
         self.max_lateness_ns = 0
         #: Programs adopted while it ran.
         self.retargets = 0
+        #: (rows, i) of the last sample published, None before the first.
+        self.last = None
         self._proposal = None
         self._offers = threading.Lock()
         self._first = None
@@ -289,6 +293,7 @@ class Streamer:
             stamp_ns = self.schedule.stamp(j)
             for topic in STREAMED:
                 self._publish(topic, rows[topic].stamped(i, stamp_ns), stamp_ns)
+            self.last = (rows, i)
             first = self._first
             if first is not None and j >= first.valid_from:
                 self._first = None

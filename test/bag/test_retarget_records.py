@@ -63,6 +63,7 @@ def _inputs(number, rng):
         'source': 'goal' if number % 3 else 'start',
         'received_ns': stamp_ns - int(rng.integers(1, 5_000_000)), 'stamp_ns': stamp_ns,
         'sample': sample, 'latency_ms': float(rng.uniform(0.1, 5.0)),
+        'waited_ms': float(rng.uniform(0.0, 200.0)) if number % 2 else 0.0,
         'orientation': Rotation.random(random_state=rng).as_quat(),
         'velocity': rng.normal(size=3), 'acceleration': rng.normal(size=3) * 10,
         'goal': Rotation.random(random_state=rng).as_quat(),
@@ -131,7 +132,7 @@ def test_records_read_back_by_mcap_with_exact_values(recorded):
                                'latency_ms', 'from_orientation', 'from_velocity',
                                'from_acceleration', 'goal', 'duration', 'samples',
                                'waited_ms'}
-        assert record['waited_ms'] == '0.000'  # not given: the plan did not wait
+        assert record['waited_ms'] == f'{round(kwargs["waited_ms"], 3):.3f}'
         assert int(record['number']) == number and record['source'] == kwargs['source']
         for key in ('received_ns', 'stamp_ns', 'sample', 'samples'):
             assert int(record[key]) == kwargs[key], key
@@ -202,7 +203,7 @@ def _retarget_rows(text):
     count = int(lines[start].split(':')[1])
     rows = lines[start + 2:start + 2 + min(count, MAX_RETARGET_ROWS)]
     assert all(row.startswith('  ') for row in rows)
-    return count, lines[start + 1].split(), [row.split(maxsplit=6) for row in rows]
+    return count, lines[start + 1].split(), [row.split(maxsplit=7) for row in rows]
 
 
 def test_info_lists_every_retarget_in_numeric_order_with_its_time(recorded):
@@ -221,8 +222,9 @@ def test_info_lists_every_retarget_in_numeric_order_with_its_time(recorded):
         assert Decimal(row[1]) == Decimal(kwargs['stamp_ns'] - T0) / 10 ** 9
         assert int(row[2]) == kwargs['sample'] and row[3] == kwargs['source']
         assert float(row[4]) == round(kwargs['latency_ms'], 3)
-        assert float(row[5]) == pytest.approx(np.linalg.norm(kwargs['velocity']), rel=1e-5)
-        assert np.allclose(abs(parse_orientation(row[6]) @ kwargs['goal']), 1, atol=1e-15)
+        assert float(row[5]) == round(kwargs['waited_ms'], 3)
+        assert float(row[6]) == pytest.approx(np.linalg.norm(kwargs['velocity']), rel=1e-5)
+        assert np.allclose(abs(parse_orientation(row[7]) @ kwargs['goal']), 1, atol=1e-15)
 
 
 def test_info_of_a_bag_without_retargets_says_nothing_of_them(plain):

@@ -209,6 +209,8 @@ def assert_continuous(stamps, q, w, rate=RATE):
     ends = np.maximum(speed[1:], speed[:-1])
     assert (steps(q) <= h * (ends + A_MAX * h / 2) * (1 + 1e-6) + 1e-9).all(), \
         np.argmax(steps(q) - h * ends)
+    # The quaternions themselves are continuous too (no flip of sign, q to -q).
+    assert (np.sum(q[1:] * q[:-1], axis=1) > 0).all()
     assert np.linalg.norm(np.diff(w, axis=0), axis=1).max() <= A_MAX * h * (1 + 1e-3)
     alpha = np.diff(w, axis=0) / h
     assert np.linalg.norm(np.diff(alpha, axis=0), axis=1).max() <= J_MAX * h * (1 + 1e-3)

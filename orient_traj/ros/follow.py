@@ -392,14 +392,14 @@ class Follower:
             cycle = () if run.values['mode'] == 'once' else None
             proposal = run.propose(Program(k, [rows], cycle), k, base)
             if k == first:
+                # How long a plan takes from the time its sample is chosen to its offer:
+                # the budget of the next ones (one too late for its sample counts too).
                 self._took(time.perf_counter_ns() - began)
             if not self._decided(run, proposal, k):
                 if run.end is not None:
                     return self._from_rest(run, request)
                 if self._pending():
                     return 'replaced by a newer goal'
-                # Too late for its sample: plan further ahead from now on.
-                self._took(2 * self._budget_ns())
                 continue
             # Where the plan had to wait for a state it could start from, the latency counts
             # from the sample before that state.

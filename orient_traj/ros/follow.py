@@ -410,7 +410,7 @@ class Follower:
     def _from_rest(self, run, request):
         """Follow the goal with a new run where `run` has completed; else say why not."""
         if run.end != 'completed':
-            return f'run {run.number} {run.end}: the goal is not followed'
+            raise RunError(f'run {run.number} {run.end} first: the goal is not followed')
         return self._node.start_run(goal=request.goal, source=request.source)
 
     @staticmethod

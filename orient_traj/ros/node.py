@@ -147,14 +147,16 @@ class OrientTrajNode(parameters.Gate, Node):
         self._recorder = None
         self._runs = 0
         self._waiting_for_clock = False
-        control_group = MutuallyExclusiveCallbackGroup()
         # ~/plan is answered by a child process: see plan_server for why.
         self._plan_server = PlanServer(
             self.resolve_service_name('~/plan'), self.get_name(), self.get_namespace(),
             self.values(), self.get_parameter('use_sim_time').value)
+        # Each in a group of its own: ~/stop is answered while ~/start waits for a goal to
+        # be planned (start_run and stop_run take turns on the node's control lock).
         self.create_service(Trigger, '~/start', self.start_callback,
-                            callback_group=control_group)
-        self.create_service(Trigger, '~/stop', self.stop_callback, callback_group=control_group)
+                            callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(Trigger, '~/stop', self.stop_callback,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self._follower = Follower(self)
         self.create_subscription(PoseStamped, '~/goal', self.goal_callback, GOAL_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())

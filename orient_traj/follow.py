@@ -12,7 +12,8 @@ import numpy as np
 
 from orient_traj import spline, summary
 from orient_traj.errors import fail, OrientationError
-from orient_traj.trajectory import _on_grid, _Path, LIMIT_TOLERANCE, LIMITS, SEARCH_MARGIN
+from orient_traj.trajectory import (
+    _on_grid, _Path, LIMIT_TOLERANCE, LIMITS, MAX_SAMPLES, SEARCH_MARGIN)
 
 # A goal the limits cannot reach in this long (s) is refused.
 MAX_FOLLOW_S = 86_400.0
@@ -131,6 +132,9 @@ class Replan:
             if span > MAX_FOLLOW_S:
                 self._too_far(span)
         self.count = round(span * self.rate) + 1
+        if self.count > MAX_SAMPLES:
+            fail('goal', f'must be reachable within {MAX_SAMPLES} samples',
+                 f'{self.count} samples at {self.rate:g} Hz')
         self.duration = (self.count - 1) / self.rate
         self.curve = spline.Spline(self.keys, self.duration, prepared=self._path._chart())
         self._full = None

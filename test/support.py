@@ -109,6 +109,19 @@ def fifo_allowed(priority):
 
 
 @contextlib.contextmanager
+def rclpy_session(make):
+    """Initialise rclpy, yield ``make()`` (anything with ``close``); close it and shut down."""
+    import rclpy
+    rclpy.init()
+    made = make()
+    try:
+        yield made
+    finally:
+        made.close()
+        rclpy.try_shutdown()
+
+
+@contextlib.contextmanager
 def spun_client(name):
     """
     Initialise rclpy and yield a node of `name` spun in the background; shut all down after.

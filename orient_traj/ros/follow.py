@@ -22,7 +22,7 @@ from orient_traj import follow
 from orient_traj.bag.recorder import retarget_record
 from orient_traj.errors import clip, fail, shown
 from orient_traj.follow import keys_of, Replan
-from orient_traj.ros import messages
+from orient_traj.ros import messages, parameters
 from orient_traj.ros.streamer import Program, refused, RunError
 from orient_traj.text import format_orientation
 
@@ -360,8 +360,7 @@ class Follower:
         # The run keeps its grid, frame and mode; the limits and duration are the current.
         values = dict(node.values(), rate=run.values['rate'], mode=run.values['mode'],
                       frame_id=run.values['frame_id'])
-        limits = {name: values[name] or None for name in ('max_velocity', 'max_acceleration',
-                                                          'max_jerk')}
+        limits = {name: values[name] or None for name in parameters.LIMITS}
         clock = node.get_clock()
         while True:
             if self._closed:
@@ -405,7 +404,8 @@ class Follower:
             # from the sample before that state.
             then_ns = request.received_ns if k == first else max(
                 request.received_ns, int(run.schedule.stamp(k - 1)))
-            return self._switched(request, run, k, replan, proposal, state, then_ns, values)
+            return self._switched(request, run, k, replan, rows, proposal, state, then_ns,
+                                  values)
 
     def _from_rest(self, run, request):
         """Follow the goal with a new run where `run` has completed; else say why not."""
@@ -419,9 +419,6 @@ class Follower:
         rows, i = program.sample(k)
         state = rows['state'](i)
         remote = planner.plan(state[1], state[2], state[3], goal, rate, duration, limits)
-        if remote is not None and remote.count > ot.MAX_SAMPLES:
-            fail('goal', f'must be reachable within {ot.MAX_SAMPLES} samples',
-                 f'{remote.count} samples at {rate:g} Hz')
         return None if remote is None else (remote, state)
 
     def _first_feasible(self, run, first, plan):
@@ -476,7 +473,7 @@ class Follower:
         self._recent.append(ns)
         del self._recent[:-RECENT]
 
-    def _switched(self, request, run, k, replan, proposal, state, then_ns, values):
+    def _switched(self, request, run, k, replan, rows, proposal, state, then_ns, values):
         node = self._node
         proposal.published.wait(replan.duration + DECIDE_TIMEOUT_S)
         latency_ms = math.nan if proposal.first_ns is None else \
@@ -508,7 +505,7 @@ class Follower:
         if run.values['mode'] != 'once' and not self._pending():
             request.finish(True, message)
             try:
-                self._cycle(run, k, rows_of(run, k), values, replan.keys[1])
+                self._cycle(run, k, rows, values, replan.keys[1])
             except Exception as err:  # noqa: B902 - the switch stands; the run holds the goal
                 node.get_logger().error(f'run {run.number} holds the goal: its '
                                         f'{run.values["mode"]} cycle failed: {refused(err)}')
@@ -527,11 +524,6 @@ class Follower:
             proposal = run.propose(Program(k, [splice], cycle, cycle_begin=begin), begin, base)
             if self._decided(run, proposal, begin) or run.program is not base:
                 return
-
-
-def rows_of(run, k):
-    """Return the rows sample `k` of `run` is published from."""
-    return run.sample(k)[0]
 
 
 def _source(request):

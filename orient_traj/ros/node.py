@@ -61,6 +61,19 @@ GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def path_rows(count):
+    """
+    Index the samples of a plan of `count` that its ``~/path`` holds.
+
+    Every one up to MAX_PATH_POSES, else MAX_PATH_POSES of them, evenly spaced, start and
+    goal included: the path is drawn, and a Path of 2,000,000 poses would be copied some
+    five times on its way out (160 MB a copy, 650 MB with a long frame_id).
+    """
+    if count <= MAX_PATH_POSES:
+        return np.arange(count, dtype=np.int64)
+    return np.linspace(0, count - 1, MAX_PATH_POSES).round().astype(np.int64)
+
+
 def type_name(msg_type):
     """Return the ROS name of a message class, e.g. ``geometry_msgs/msg/PoseStamped``."""
     return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
@@ -314,11 +327,7 @@ class OrientTrajNode(parameters.Gate, Node):
                 messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
             duration, positions, quaternions = traj.t[-1], traj.positions, traj.quaternions
             del traj  # t, α and V are not needed from here on
-            # A longer run's ~/path holds MAX_PATH_POSES of its samples, evenly spaced, start
-            # and goal included: it is drawn, and a Path of 2,000,000 poses would be copied
-            # some five times on its way out (160 MB a copy, 650 MB with a long frame_id).
-            kept = (np.arange(count, dtype=np.int64) if count <= MAX_PATH_POSES
-                    else np.linspace(0, count - 1, MAX_PATH_POSES).round().astype(np.int64))
+            kept = path_rows(count)
             path = messages.SerializedPath(frame_id, positions[kept], quaternions[kept])
             del positions, quaternions
             self._end_run('restarted')
@@ -367,9 +376,7 @@ class OrientTrajNode(parameters.Gate, Node):
         """Publish ``~/path`` and ``~/markers`` of the plan being followed, from now on."""
         frame_id = self._run.values['frame_id'] if self._run is not None else \
             self.values()['frame_id']
-        count = len(quaternions)
-        kept = (np.arange(count, dtype=np.int64) if count <= MAX_PATH_POSES
-                else np.linspace(0, count - 1, MAX_PATH_POSES).round().astype(np.int64))
+        kept = path_rows(len(quaternions))
         first = int(stamps_ns[0])
         data = messages.SerializedPath(frame_id, positions[kept], quaternions[kept]).stamped(
             first, np.asarray(stamps_ns)[kept])
@@ -476,7 +483,7 @@ class OrientTrajNode(parameters.Gate, Node):
         """Follow a goal from ~/goal: from the current state while a run streams."""
         received = self.get_clock().now().nanoseconds
         try:
-            goal = goal_of(msg, self.values()['frame_id'])
+            goal = goal_of(msg, self.get_parameter('frame_id').value)
         except ot.OrientationError as err:
             self.get_logger().warning(f'goal dropped: {err}')
             return

@@ -187,3 +187,12 @@ def test_an_unreachable_goal_is_refused_with_the_true_limit():
                limits=limits_of((1e-6, 1e-6, 1e-6)))
     rule = str(caught.value).split(': ')[1]
     assert float(re.search(r'within (\S+) s', rule).group(1)) == 86_400.0, rule
+
+
+def test_a_plan_of_more_samples_than_any_plan_may_hold_is_refused():
+    """3 s at 1 MHz is 3,000,001 samples: beyond MAX_SAMPLES, refused before it is sampled."""
+    with pytest.raises(ot.OrientationError) as caught:
+        Replan(GOOD['orientation'], GOOD['velocity'], GOOD['acceleration'], GOOD['goal'],
+               1e6, duration=3.0)
+    assert str(caught.value) == (f'goal: must be reachable within {ot.MAX_SAMPLES} samples: '
+                                 '3000001 samples at 1e+06 Hz')

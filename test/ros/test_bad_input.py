@@ -21,13 +21,13 @@ from orient_traj.ros.node import OrientTrajNode
 import pytest
 from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
-import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import InProcess, parameter_request, run_cli_batch, wait as support_wait
+from support import (
+    InProcess, parameter_request, rclpy_session, run_cli_batch, wait as support_wait)
 import yaml
 
 BIN = pathlib.Path(sys.executable).parent
@@ -591,11 +591,8 @@ wait = functools.partial(support_wait, timeout=10.0)
 
 @pytest.fixture(scope='module')
 def running():
-    rclpy.init()
-    harness = Running()
-    yield harness
-    harness.close()
-    rclpy.try_shutdown()
+    with rclpy_session(Running) as harness:
+        yield harness
 
 
 @pytest.mark.parametrize('case', cases_for('set_parameters'))

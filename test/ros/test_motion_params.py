@@ -11,13 +11,13 @@ from orient_traj.ros.node import OrientTrajNode
 from orient_traj.ros.parameters import StartupError
 import pytest
 from rcl_interfaces.msg import ParameterType
-import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import InProcess, parameter_request, ruckig_motion, wait as support_wait
+from support import (
+    InProcess, parameter_request, rclpy_session, ruckig_motion, wait as support_wait)
 
 NAMESPACE = '/motion_params'
 ANGLE = 2.3
@@ -73,11 +73,8 @@ class Running(InProcess):
 
 @pytest.fixture(scope='module')
 def running():
-    rclpy.init()
-    harness = Running()
-    yield harness
-    harness.close()
-    rclpy.try_shutdown()
+    with rclpy_session(Running) as harness:
+        yield harness
 
 
 def nanoseconds(header):

@@ -286,7 +286,7 @@ def test_lin_matrix_reports_per_sample_defect_and_determinant():
     dets = np.linalg.det(blend)
     gram = np.linalg.norm(np.swapaxes(blend, 1, 2) @ blend - np.eye(3), axis=(1, 2))
     dist = np.linalg.norm(blend - polar(blend), axis=(1, 2))
-    # Issue 2 asks for these per sample; COMMON.md does not name them: the lead's names.
+    # Per sample, as the Trajectory's matrix_det and matrix_defect (its docstring).
     got_det = np.asarray(traj.matrix_det, dtype=float)
     got_defect = np.asarray(traj.matrix_defect, dtype=float)
     assert got_det.shape == (50,) and got_defect.shape == (50,)

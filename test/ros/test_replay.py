@@ -176,7 +176,8 @@ def test_clock_publishes_the_bag_time(bag, listen):
     path, _ = bag
     best_effort = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
     listener = listen([('/clock', Clock, best_effort), (POSE, PoseStamped, QOS)])
-    result = replay(path, topics=[POSE], clock=True, wait=5)
+    # The wait covers the replayed topic only: /clock's subscriber gets time to match too.
+    result = replay(path, topics=[POSE], clock=True, wait=5, delay=SETTLE)
     grid = list(range(T0, T0 + int(SPAN * 1e9) + 1, int(1e9 / CLOCK_RATE)))
     assert result.clock_sent == len(grid)
     listener.wait_for('/clock', len(grid), 2.0)

@@ -51,6 +51,12 @@ FEASIBLE_HORIZON_S = 60.0
 DECIDE_POLL_S = 0.005
 # Samples of a plan the planner process sends with it: the rest are made in the node.
 FIRST_SAMPLES = 64
+# A loop or pingpong cycle after a followed plan is made this long (s) before the plan
+# ends, not at once: a goal that comes sooner replaces the plan, and its cycle is never
+# needed. Late, the stream holds the goal at rest until it comes.
+CYCLE_LEAD_S = 0.5
+# How often the planner, waiting to make that cycle, looks at the stream, s.
+CYCLE_POLL_S = 0.05
 # How long the node waits for its planner process to answer, s (it answers in a few ms;
 # at its start, once it has imported numpy).
 PLANNER_TIMEOUT_S = 20.0
@@ -350,7 +356,13 @@ class Follower:
     def _budget_ns(self):
         if not self._recent:
             return FIRST_BUDGET_NS
-        return max(MIN_BUDGET_NS, int(np.percentile(self._recent, 90) * MARGIN))
+        # The 90th percentile (numpy's linear rule), in floats: numpy's takes 30 µs.
+        recent = sorted(self._recent)
+        at = 0.9 * (len(recent) - 1)
+        low = int(at)
+        high = min(low + 1, len(recent) - 1)
+        p90 = recent[low] + (recent[high] - recent[low]) * (at - low)
+        return max(MIN_BUDGET_NS, int(p90 * MARGIN))
 
     def _follow(self, request):
         node = self._node
@@ -512,11 +524,23 @@ class Follower:
         return message
 
     def _cycle(self, run, k, splice, values, goal):
-        """Give a loop or pingpong run its cycle with `goal` as the far end."""
+        """
+        Give a loop or pingpong run its cycle with `goal` as the far end.
+
+        Made ``CYCLE_LEAD_S`` before the splice ends (or at once, for a shorter one), unless
+        a newer goal comes first.
+        """
         node = self._node
+        head_end = k + len(splice['pose'])
+        lead = round(run.values['rate'] * CYCLE_LEAD_S)
+        while run.published < head_end - lead:
+            if self._pending() or self._closed or run.end is not None:
+                return
+            self._wake.wait(CYCLE_POLL_S)
+        if self._pending() or self._closed:
+            return
         forward, backward = node.cycle_rows(values, goal)
         cycle = [backward, forward] if run.values['mode'] == 'pingpong' else [forward]
-        head_end = k + len(splice['pose'])
         base = run.program
         while not self._pending() and not self._closed and run.end is None:
             # Taken when the stream reaches it; a newer goal's offer replaces it.

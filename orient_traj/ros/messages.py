@@ -366,6 +366,64 @@ class Restamped:
         return bytes(data)
 
 
+class SphereView:
+    """
+    :func:`markers` of plans of the same layout, serialized once and then only written over.
+
+    Every view holds ``points`` samples a trace and the same frames, so the bytes of the
+    first hold every later one's but for the tips, the frames' lines and the stamps: those
+    are written in place (a MarkerArray of a few hundred points takes milliseconds to
+    serialize, and a goal may come at 10 Hz).
+
+    Parameters
+    ----------
+    frame_id : str
+        The parent frame.
+    points : int
+        Quaternions of each view, >= 2: every one is a point of the traces.
+    frames : int
+        As for :func:`markers`.
+
+    """
+
+    # Written into the first point of each trace and of the frames' lines: found in the
+    # CDR, where each of those runs of doubles begins (CDR aligns doubles on 8 bytes after
+    # its 4-byte header).
+    _MARKS = (1.1e300, 1.2e300, 1.3e300, 1.4e300)
+
+    def __init__(self, frame_id, points, frames=5):  # noqa: D107
+        self.points, self.frames = points, frames
+        msg = markers(frame_id, Restamped.sentinel(0), np.tile([0.0, 0.0, 0.0, 1.0], (points, 1)),
+                      frames=frames, max_points=points)
+        runs = msg.markers[2:6]
+        for mark, marker in zip(self._MARKS, runs):
+            marker.points[0].x = mark
+        self._template = Restamped(msg, 1)
+        data = self._template._data
+        doubles = np.frombuffer(data, self._template.order + 'f8', offset=4,
+                                count=(len(data) - 4) // 8)
+        self._at = []
+        for mark, marker in zip(self._MARKS, runs):
+            hits = np.flatnonzero(doubles == mark)
+            if len(hits) != 1:
+                raise RuntimeError('cannot locate the points of a sphere view')
+            self._at.append((4 + 8 * int(hits[0]), 3 * len(marker.points)))
+
+    def stamped(self, quaternions, stamp_ns):
+        """Return the serialized view of `quaternions` (``points``, 4), stamped `stamp_ns`."""
+        quats = np.asarray(quaternions, dtype=np.float64)
+        rotations = ot.from_quaternion(quats, 'matrix').reshape(-1, 3, 3)
+        picked = np.unique(np.linspace(0, len(quats) - 1, max(2, self.frames)).round().astype(int))
+        lines = np.zeros((len(picked), 3, 2, 3))
+        lines[:, :, 1] = rotations[picked].transpose(0, 2, 1)
+        data = bytearray(self._template.stamped([stamp_ns]))
+        order = self._template.order + 'f8'
+        values = [rotations[:, :, axis] for axis in range(3)] + [lines.reshape(-1, 3)]
+        for (at, count), value in zip(self._at, values):
+            np.frombuffer(data, order, count=count, offset=at)[:] = value.ravel()
+        return bytes(data)
+
+
 def path(frame_id, stamp_ns, stamps_ns, positions, quaternions):
     """
     Return the `nav_msgs/Path` of a sampled trajectory.

@@ -153,6 +153,8 @@ class OrientTrajNode(parameters.Gate, Node):
         self._last_run = None
         # The goal text being followed, set as the goal parameter without planning again.
         self._followed_text = None
+        # The layout and the serialized ~/markers of followed plans (publish_plan).
+        self._sphere_view = None
         # Diagnostics: late ticks counted at the last report, and the last recording error.
         self._late_reported = 0
         # The bag of the latest run; the streaming thread that writes to it is joined before
@@ -381,11 +383,14 @@ class OrientTrajNode(parameters.Gate, Node):
         data = messages.SerializedPath(frame_id, positions[kept], quaternions[kept]).stamped(
             first, np.asarray(stamps_ns)[kept])
         self._publish('path', data, first)
-        # Thinner traces than a run's: a goal may come at 10 Hz, and each point is a message.
-        markers = messages.Restamped(messages.markers(
-            frame_id, messages.Restamped.sentinel(0), quaternions,
-            max_points=FOLLOWED_TRACE_POINTS), 1)
-        self._publish('markers', markers.stamped([first]), first)
+        # Thinner traces than a run's, of evenly spaced samples, start and goal included: a
+        # goal may come at 10 Hz, and one layout serves every plan (messages.SphereView).
+        points = max(2, min(len(quaternions), FOLLOWED_TRACE_POINTS))
+        if self._sphere_view is None or self._sphere_view[0] != (frame_id, points):
+            self._sphere_view = (frame_id, points), messages.SphereView(frame_id, points)
+        traced = np.linspace(0, len(quaternions) - 1, points).round().astype(np.int64)
+        self._publish('markers', self._sphere_view[1].stamped(quaternions[traced], first),
+                      first)
 
     def cycle_rows(self, values, goal):
         """Return the (forward, backward) rows of the run's cycle with `goal` as its end."""

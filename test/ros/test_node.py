@@ -20,7 +20,7 @@ import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
@@ -405,6 +405,26 @@ def test_a_late_subscriber_still_gets_path_and_markers(harness):
     tips = np.array([[p.x, p.y, p.z] for p in frames.points])[1::2]
     np.testing.assert_allclose(tips[-3:], Rotation.from_quat(GOAL).as_matrix().T, atol=1e-9)
     assert len(h.latched['path'][-1].poses) == 11
+
+
+@pytest.mark.parametrize('frame_id, points', [('world', 250), ('a/longer_frame', 7), ('', 2)])
+def test_a_sphere_view_is_the_markers_of_each_plan_it_is_given(frame_id, points):
+    """One serialized layout, written over: the markers themselves, plan after plan."""
+    view = messages.SphereView(frame_id, points)
+    for seed in range(3):
+        quats = Rotation.random(points, random_state=seed).as_quat()
+        stamp = 1_765_533_600_123_456_789 + seed
+        got = deserialize_message(view.stamped(quats, stamp), MarkerArray)
+        # Through CDR too: its float32 colours are rounded there.
+        want = deserialize_message(serialize_message(
+            messages.markers(frame_id, stamp, quats, max_points=points)), MarkerArray)
+        assert got == want
+        # And the tips are the rotated axes themselves (an oracle besides markers).
+        trace = {m.id: m for m in got.markers if m.ns == 'trace'}
+        for axis in range(3):
+            tips = np.array([[p.x, p.y, p.z] for p in trace[axis].points])
+            np.testing.assert_allclose(tips, Rotation.from_quat(quats).apply(np.eye(3)[axis]),
+                                       atol=1e-12)
 
 
 def test_loop_restarts_from_the_start_on_the_same_schedule(harness):

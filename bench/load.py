@@ -124,15 +124,8 @@ def plan_load(clients, threads, results):
 
     """
     sizes = [clients] if threads else [1] * clients
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    processes = [subprocess.Popen([sys.executable, '-m', 'bench.load', '--client', str(size)],
-                                  cwd=root, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                  text=True) for size in sizes]
+    processes = _clients(sizes)
     try:
-        for process, size in zip(processes, sizes):
-            for _ in range(size):
-                if process.stdout.readline().strip() != 'ready':
-                    raise RuntimeError('a plan client did not get its first answer')
         yield
     finally:
         for process in processes:
@@ -142,6 +135,41 @@ def plan_load(clients, threads, results):
             process.wait(timeout=60)
             if lines:
                 results.extend(json.loads(lines[-1]))
+
+
+def _clients(sizes, tries=2):
+    """
+    Start a client process of each size; return them once every client had an answer.
+
+    One whose process ends before that (it has happened once in CI, with nothing on
+    stderr) is said on stderr, with its exit status, and every client is started again,
+    `tries` times in all.
+    """
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for attempt in range(1, tries + 1):
+        processes = [subprocess.Popen(
+            [sys.executable, '-m', 'bench.load', '--client', str(size)], cwd=root,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for size in sizes]
+        why = None
+        for process, size in zip(processes, sizes):
+            for _ in range(size):
+                line = process.stdout.readline()
+                if line.strip() != 'ready':
+                    why = f'printed {line!r}' if line else \
+                        f'ended with status {process.wait(timeout=60)}'
+                    break
+            if why:
+                break
+        if why is None:
+            return processes
+        for process in processes:
+            process.kill()
+            process.wait()
+            process.stdin.close()
+            process.stdout.close()
+        print(f'a plan client did not get its first answer (it {why}); try {attempt} of '
+              f'{tries}', file=sys.stderr, flush=True)
+    raise RuntimeError(f'a plan client did not get its first answer in {tries} tries')
 
 
 def check_run(figures, rate, duration, record_dir):

@@ -52,8 +52,9 @@ DECIDE_POLL_S = 0.005
 # Samples of a plan the planner process sends with it: the rest are made in the node.
 FIRST_SAMPLES = 64
 # A loop or pingpong cycle after a followed plan is made this long (s) before the plan
-# ends, not at once: a goal that comes sooner replaces the plan, and its cycle is never
-# needed. Late, the stream holds the goal at rest until it comes.
+# ends, and twice as long as the last cycle took to make, not at once: a goal that comes
+# sooner replaces the plan, and its cycle is never needed. Late, the stream holds the goal
+# at rest until it comes.
 CYCLE_LEAD_S = 0.5
 # How often the planner, waiting to make that cycle, looks at the stream, s.
 CYCLE_POLL_S = 0.05
@@ -298,6 +299,8 @@ class Follower:
         self._wake = threading.Event()
         self._closed = False
         self._recent = []
+        # How long the last loop or pingpong cycle took to make, s.
+        self._cycle_s = 0.0
         self._planner = Planner()
         #: Goals replaced by a newer one before they were planned.
         self.superseded = 0
@@ -334,7 +337,9 @@ class Follower:
 
     def _loop(self):
         while True:
-            self._wake.wait()
+            # A request stored while the wake was cleared (see _cycle) is taken at once.
+            if not self._pending() and not self._closed:
+                self._wake.wait()
             self._wake.clear()
             if self._closed:
                 request = self._take()
@@ -527,19 +532,24 @@ class Follower:
         """
         Give a loop or pingpong run its cycle with `goal` as the far end.
 
-        Made ``CYCLE_LEAD_S`` before the splice ends (or at once, for a shorter one), unless
-        a newer goal comes first.
+        Made ``CYCLE_LEAD_S`` and twice the last cycle's making before the splice ends (at
+        once, for a shorter one), unless a newer goal comes first.
         """
         node = self._node
         head_end = k + len(splice['pose'])
-        lead = round(run.values['rate'] * CYCLE_LEAD_S)
+        lead = math.ceil(run.values['rate'] * (CYCLE_LEAD_S + 2 * self._cycle_s)) + 1
         while run.published < head_end - lead:
+            # Cleared before the look, so that a wake left from a goal already taken
+            # cannot make this a busy loop, and one from a newer goal is not missed.
+            self._wake.clear()
             if self._pending() or self._closed or run.end is not None:
                 return
             self._wake.wait(CYCLE_POLL_S)
         if self._pending() or self._closed:
             return
+        began = time.monotonic()
         forward, backward = node.cycle_rows(values, goal)
+        self._cycle_s = time.monotonic() - began
         cycle = [backward, forward] if run.values['mode'] == 'pingpong' else [forward]
         base = run.program
         while not self._pending() and not self._closed and run.end is None:

@@ -387,8 +387,8 @@ class SphereView:
     """
 
     # Written into the first point of each trace and of the frames' lines: found in the
-    # CDR, where each of those runs of doubles begins (CDR aligns doubles on 8 bytes after
-    # its 4-byte header).
+    # CDR, where each of those runs of doubles begins (on 8 bytes after its 4-byte header
+    # in XCDR1, on 4 in XCDR2: both are looked at).
     _MARKS = (1.1e300, 1.2e300, 1.3e300, 1.4e300)
 
     def __init__(self, frame_id, points, frames=5):  # noqa: D107
@@ -400,14 +400,15 @@ class SphereView:
             marker.points[0].x = mark
         self._template = Restamped(msg, 1)
         data = self._template._data
-        doubles = np.frombuffer(data, self._template.order + 'f8', offset=4,
-                                count=(len(data) - 4) // 8)
+        phases = [(phase, np.frombuffer(data, self._template.order + 'f8', offset=phase,
+                                        count=(len(data) - phase) // 8)) for phase in (0, 4)]
         self._at = []
         for mark, marker in zip(self._MARKS, runs):
-            hits = np.flatnonzero(doubles == mark)
+            hits = [phase + 8 * int(i) for phase, doubles in phases
+                    for i in np.flatnonzero(doubles == mark)]
             if len(hits) != 1:
                 raise RuntimeError('cannot locate the points of a sphere view')
-            self._at.append((4 + 8 * int(hits[0]), 3 * len(marker.points)))
+            self._at.append((hits[0], 3 * len(marker.points)))
 
     def stamped(self, quaternions, stamp_ns):
         """Return the serialized view of `quaternions` (``points``, 4), stamped `stamp_ns`."""

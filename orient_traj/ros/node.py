@@ -383,12 +383,13 @@ class OrientTrajNode(parameters.Gate, Node):
         data = messages.SerializedPath(frame_id, positions[kept], quaternions[kept]).stamped(
             first, np.asarray(stamps_ns)[kept])
         self._publish('path', data, first)
-        # Thinner traces than a run's, of evenly spaced samples, start and goal included: a
-        # goal may come at 10 Hz, and one layout serves every plan (messages.SphereView).
-        points = max(2, min(len(quaternions), FOLLOWED_TRACE_POINTS))
-        if self._sphere_view is None or self._sphere_view[0] != (frame_id, points):
-            self._sphere_view = (frame_id, points), messages.SphereView(frame_id, points)
-        traced = np.linspace(0, len(quaternions) - 1, points).round().astype(np.int64)
+        # Thinner traces than a run's, of evenly spaced samples (repeated in a shorter plan),
+        # start and goal included: a goal may come at 10 Hz, and one layout serves every
+        # plan (messages.SphereView).
+        if self._sphere_view is None or self._sphere_view[0] != frame_id:
+            self._sphere_view = frame_id, messages.SphereView(frame_id, FOLLOWED_TRACE_POINTS)
+        traced = np.linspace(0, len(quaternions) - 1,
+                             FOLLOWED_TRACE_POINTS).round().astype(np.int64)
         self._publish('markers', self._sphere_view[1].stamped(quaternions[traced], first),
                       first)
 

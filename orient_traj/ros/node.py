@@ -244,6 +244,12 @@ class OrientTrajNode(parameters.Gate, Node):
         rows, i = last
         return np.array(rows['state'](i)[1], dtype=float)
 
+    def _run_ended(self):
+        # With start: current, ~/plan starts where the run ended, not where it stood when
+        # the parameters were last set.
+        if self.context.ok() and self.values()['start'].strip() == parameters.CURRENT:
+            self.parameters_accepted()
+
     def _resolved(self, values):
         """Return `values` with ``start: current`` written as the orientation it stands for."""
         if values['start'].strip() != parameters.CURRENT:
@@ -344,7 +350,8 @@ class OrientTrajNode(parameters.Gate, Node):
             start_ns = self.get_clock().now().nanoseconds + LEAD_NS
             run = Streamer(number, values, forward, backward, start_ns,
                            clock=self.get_clock(), publish=self._publish,
-                           logger=self._run_logger, online=self.context.ok, recorder=recorder)
+                           logger=self._run_logger, online=self.context.ok, recorder=recorder,
+                           ended=self._run_ended)
             data = path.stamped(start_ns, run.schedule.stamp(kept))
             del path  # its buffer, before rclpy and the recorder copy the bytes
             self._publish('path', data, start_ns)

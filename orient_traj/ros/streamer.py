@@ -161,11 +161,14 @@ class Streamer:
         down is the shutdown's (the run ``shut down``), not the run's.
     recorder : orient_traj.bag.recorder.Recorder, optional
         The run's bag: closed when the run ends, and what it holds said then.
+    ended : callable, optional
+        Called with no arguments on the streaming thread once the run has ended, before
+        the end is logged.
 
     """
 
     def __init__(self, number, values, forward, backward, start_ns, *, clock, publish, logger,
-                 online=lambda: True, recorder=None):
+                 online=lambda: True, recorder=None, ended=None):
         self.number = number
         self.values = values
         self.forward = forward
@@ -197,6 +200,7 @@ class Streamer:
         self._publish = publish
         self._logger = logger
         self._online = online
+        self._ended = ended
         # Behind schedule by more than a burst, the backlog goes out a burst at a time,
         # CATCH_UP times faster than the rate (see CATCH_UP).
         self._pause_s = BURST / (CATCH_UP * values['rate'])
@@ -356,6 +360,11 @@ class Streamer:
                 self._first.published.set()
             if self.recorder is not None:
                 self.recorder.close()
+        if self._ended is not None:
+            try:
+                self._ended()
+            except Exception as err:  # noqa: B902 - the run has ended; the node goes on
+                self._logger.error(f'run {self.number}, at its end: {refused(err)}')
         self._say_end()
 
     def _say_end(self):

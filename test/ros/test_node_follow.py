@@ -9,6 +9,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.srv import GetPlan
 import numpy as np
 from orient_traj.bag.reader import BagReader
 from orient_traj.text import parse_spec
@@ -281,6 +282,24 @@ def test_start_current_begins_each_run_where_the_last_ended(fresh):
         assert_continuous(stamps, q, w)
         assert_ends_at(q, w, parse_spec(text).quaternion)
         first_q = q
+
+
+def test_plan_with_start_current_starts_where_the_last_run_ended(fresh):
+    """~/plan's start: current is the last published orientation once a run has ended."""
+    node = fresh
+    node.configure(start='current', goal='rpy_deg(0, 0, 40)')
+    since = node.mark()
+    assert node.start().success
+    node.completed(since)
+    _, q, _ = node.stream()
+    # All zeros: the parameters (start: current, the goal); the run ended there.
+    request = GetPlan.Request()
+    request.start.pose.orientation.w = request.goal.pose.orientation.w = 0.0
+    answer = node.call(GetPlan, 'plan', request)
+    first = answer.plan.poses[0].pose.orientation
+    np.testing.assert_array_equal([first.x, first.y, first.z, first.w], q[-1])
+    last = answer.plan.poses[-1].pose.orientation
+    assert same_rotation([last.x, last.y, last.z, last.w], q[-1])
 
 
 def test_an_idle_goal_starts_a_run_from_the_last_orientation(fresh):

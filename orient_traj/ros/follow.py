@@ -31,9 +31,9 @@ NS_PER_S = messages.NS_PER_S
 SPLICE_CHUNK = 16
 # How far off unit a goal's quaternion may be.
 UNIT_TOLERANCE = 1e-2
-# The planning time first assumed (ns), and the least: each plan is offered from the first
-# sample due after the time most (nine in ten) of the last plans took, with a margin; an
-# offer too late for its sample is planned again from a later one.
+# The planning time first assumed (ns of the node's clock), and the least: each plan is
+# offered from the first sample due after the time most (nine in ten) of the last plans
+# took, with a margin; an offer too late for its sample is planned again from a later one.
 FIRST_BUDGET_NS = 2_000_000
 MIN_BUDGET_NS = 500_000
 RECENT = 32
@@ -384,11 +384,11 @@ class Follower:
                 return 'the node is shutting down'
             if self._pending():
                 return 'replaced by a newer goal'
-            began = time.perf_counter_ns()
             # What the run will publish, as it is now: the offer holds only if it still is.
             base = run.program
             plan = functools.partial(self._plan_from, self._planner, base, request.goal,
                                      run.values['rate'], values['duration'] or None, limits)
+            # On the node's clock, as the stamps are: simulated time may run faster.
             now = clock.now().nanoseconds
             first = max(run.published, run.schedule.due(now + self._budget_ns()) + 1)
             try:
@@ -410,7 +410,7 @@ class Follower:
             if k == first:
                 # How long a plan takes from the time its sample is chosen to its offer:
                 # the budget of the next ones (one too late for its sample counts too).
-                self._took(time.perf_counter_ns() - began)
+                self._took(clock.now().nanoseconds - now)
             if not self._decided(run, proposal, k):
                 if run.end is not None:
                     return self._from_rest(run, request)

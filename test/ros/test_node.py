@@ -512,6 +512,43 @@ def test_use_sim_time_stamps_follow_the_clock(harness):
     assert sim < stamps[0] <= sim + 10**8
 
 
+def test_a_goal_is_followed_mid_run_on_a_simulated_clock_a_hundred_times_as_fast(harness):
+    # Its plan is offered on the simulated clock, for a sample still to come there: the
+    # run switches to it mid-run.
+    h = harness(duration=60.0, rate=10.0, use_sim_time=True)
+    clock = h.client.create_publisher(Clock, '/clock', 10)
+    goals = h.client.create_publisher(PoseStamped, '/orient_traj/goal', 10)
+    h.wait(lambda: clock.get_subscription_count() > 0 and goals.get_subscription_count() > 0,
+           '/clock and ~/goal subscribers')
+    sim = 1000 * 10**9
+    clock.publish(Clock(clock=messages.stamp(sim)))
+    h.wait(lambda: h.node.get_clock().now().nanoseconds == sim, 'sim time')
+    h.start()
+    stop = threading.Event()
+
+    def ticking():
+        # A hundred simulated seconds a second, however late the ticks: the 60 s run (a
+        # sample each 10 ms of wall time) takes 0.6 s.
+        began = time.monotonic_ns()
+        while not stop.wait(0.002):
+            clock.publish(Clock(clock=messages.stamp(sim + 100 * (time.monotonic_ns() - began))))
+
+    ticker = threading.Thread(target=ticking, daemon=True)
+    ticker.start()
+    try:
+        h.wait(lambda: h.count_of('pose') >= 10, 'the simulated run')
+        goal = PoseStamped()
+        goal.pose.orientation.x, goal.pose.orientation.w = 0.6, 0.8
+        goals.publish(goal)
+        run = h.node._run
+        h.wait(lambda: run.end is not None, 'the run to end')
+    finally:
+        stop.set()
+        ticker.join()
+    assert run.end == 'completed'
+    assert run.retargets >= 1, 'the goal was not followed while the run streamed'
+
+
 def test_autostart_on_sim_time_waits_for_the_clock(harness):
     h = harness(duration=0.05, rate=100.0, use_sim_time=True, autostart=True)
     clock = h.client.create_publisher(Clock, '/clock', 10)

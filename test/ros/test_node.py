@@ -515,7 +515,10 @@ def test_use_sim_time_stamps_follow_the_clock(harness):
 def test_a_goal_is_followed_mid_run_on_a_simulated_clock_a_hundred_times_as_fast(harness):
     # Its plan is offered on the simulated clock, for a sample still to come there: the
     # run switches to it mid-run.
-    h = harness(duration=60.0, rate=10.0, use_sim_time=True)
+    h = harness(duration=120.0, rate=10.0, use_sim_time=True)
+    # Its planner process has started (imported numpy) once it answers a plan.
+    assert h.node._follower._planner.plan([0.0, 0.0, 0.0, 1.0], [0.1, 0.0, 0.0], [0.0] * 3,
+                                          [0.0, 0.0, 0.6, 0.8], 10.0, 5.0, {}) is not None
     clock = h.client.create_publisher(Clock, '/clock', 10)
     goals = h.client.create_publisher(PoseStamped, '/orient_traj/goal', 10)
     h.wait(lambda: clock.get_subscription_count() > 0 and goals.get_subscription_count() > 0,
@@ -527,8 +530,8 @@ def test_a_goal_is_followed_mid_run_on_a_simulated_clock_a_hundred_times_as_fast
     stop = threading.Event()
 
     def ticking():
-        # A hundred simulated seconds a second, however late the ticks: the 60 s run (a
-        # sample each 10 ms of wall time) takes 0.6 s.
+        # A hundred simulated seconds a second, however late the ticks: the 120 s run (a
+        # sample each 10 ms of wall time) takes 1.2 s.
         began = time.monotonic_ns()
         while not stop.wait(0.002):
             clock.publish(Clock(clock=messages.stamp(sim + 100 * (time.monotonic_ns() - began))))

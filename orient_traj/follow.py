@@ -185,11 +185,12 @@ def serve(connection):
     """
     Plan over a pipe until it closes or brings None (a planner process's loop).
 
-    Each request is ``(number, orientation, velocity, acceleration, goal, rate, duration,
-    limits, first)``; the answer ``(number, 'ok', duration, least, samples)`` with
-    :meth:`Replan.sample` ``(0, first)``, or ``(number, 'refused', line)`` for an
-    OrientationError, ``(number, 'error', line)`` for anything else. Planning in a process
-    of its own keeps it off the streaming process's global lock.
+    First it sends ``(0, 'ready')``. Each request is ``(number, orientation, velocity,
+    acceleration, goal, rate, duration, limits, first)`` (number >= 1); the answer
+    ``(number, 'ok', duration, least, samples)`` with :meth:`Replan.sample` ``(0, first)``,
+    or ``(number, 'refused', line)`` for an OrientationError, ``(number, 'error', line)``
+    for anything else. Planning in a process of its own keeps it off the streaming
+    process's global lock.
     """
     try:
         # Named in ps and top (Linux; 15 characters at most), beside the node.
@@ -197,6 +198,11 @@ def serve(connection):
             comm.write(PROCESS_NAME)
     except OSError:
         pass
+    try:
+        # Ready (numpy and the planner imported): number 0 answers no request.
+        connection.send((0, 'ready'))
+    except (BrokenPipeError, OSError):
+        return
     while True:
         try:
             request = connection.recv()

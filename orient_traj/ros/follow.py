@@ -194,12 +194,28 @@ class Planner:
         self._start()
 
     def _start(self):
+        self._ready = False
         context = multiprocessing.get_context('spawn')
         self._connection, child = context.Pipe()
         self._process = context.Process(target=follow.serve, args=(child,),
                                         name='orient_traj planner', daemon=True)
         self._process.start()
         child.close()
+
+    def wait_ready(self, timeout):
+        """
+        Wait until the process has started (imported numpy), at most `timeout` s.
+
+        Returns whether it has. Only before the first `plan`: both read its answers.
+        """
+        deadline = time.monotonic() + timeout
+        try:
+            while not self._ready and self._connection.poll(
+                    max(0.0, deadline - time.monotonic())):
+                self._ready = self._connection.recv()[0] == 0
+        except (EOFError, OSError):
+            pass
+        return self._ready
 
     def plan(self, orientation, velocity, acceleration, goal, rate, duration, limits):
         """
@@ -318,6 +334,10 @@ class Follower:
             previous.finish(False, 'replaced by a newer goal before it was planned')
         self._wake.set()
         return request
+
+    def wait_ready(self, timeout):
+        """Wait until the planner process has started, at most `timeout` s; return whether."""
+        return self._planner.wait_ready(timeout)
 
     def close(self):
         """End the thread (a request being planned is finished first)."""

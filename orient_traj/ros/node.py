@@ -208,7 +208,8 @@ class OrientTrajNode(parameters.Gate, Node):
                     self.get_logger().error(f'autostart refused: {refused(err)}')
 
     def _wait_for_plan_server(self):
-        # "ready" means ~/plan too (see PlanServer.wait_ready).
+        # "ready" means ~/plan too (see PlanServer.wait_ready), and a goal is planned at
+        # once (the planner process of goals has started).
         deadline = time.monotonic() + PLAN_READY_TIMEOUT_S
         while not self._plan_server.wait_ready(0.1):
             if not (self.context.ok() and self._plan_server.is_alive()):
@@ -218,6 +219,10 @@ class OrientTrajNode(parameters.Gate, Node):
                     f'the ~/plan helper is not ready after {PLAN_READY_TIMEOUT_S:g} s; '
                     'going on without waiting for it')
                 return
+        if not self._follower.wait_ready(max(0.0, deadline - time.monotonic())):
+            self.get_logger().warning(
+                f'the planner process of goals is not ready after {PLAN_READY_TIMEOUT_S:g} '
+                's; going on without waiting for it')
 
     # -- parameters -------------------------------------------------------------------
 

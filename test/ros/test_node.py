@@ -516,9 +516,9 @@ def test_a_goal_is_followed_mid_run_on_a_simulated_clock_a_hundred_times_as_fast
     # Its plan is offered on the simulated clock, for a sample still to come there: the
     # run switches to it mid-run.
     h = harness(duration=120.0, rate=10.0, use_sim_time=True)
-    # Its planner process has started (imported numpy) once it answers a plan.
-    assert h.node._follower._planner.plan([0.0, 0.0, 0.0, 1.0], [0.1, 0.0, 0.0], [0.0] * 3,
-                                          [0.0, 0.0, 0.6, 0.8], 10.0, 5.0, {}) is not None
+    # A node is made once its planner process of goals has started (imported numpy): a
+    # goal right after is planned at once.
+    assert h.node._follower._planner._ready
     clock = h.client.create_publisher(Clock, '/clock', 10)
     goals = h.client.create_publisher(PoseStamped, '/orient_traj/goal', 10)
     h.wait(lambda: clock.get_subscription_count() > 0 and goals.get_subscription_count() > 0,

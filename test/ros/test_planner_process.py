@@ -47,6 +47,18 @@ def test_a_state_no_plan_can_leave_within_the_limits_is_none_and_a_far_goal_refu
         planner.plan(START, np.zeros(3), np.zeros(3), GOAL, 500.0, None, tiny)
 
 
+def test_a_planner_process_says_when_it_has_started_and_plans_after():
+    planner = Planner()
+    try:
+        assert not planner._ready
+        assert planner.wait_ready(20.0)
+        # Its "ready" is not taken for an answer; the first plan is the first request's.
+        remote = planner.plan(START, OMEGA, ALPHA, GOAL, 200.0, None, LIMITS)
+        assert remote is not None and remote.least
+    finally:
+        planner.close()
+
+
 def test_a_planner_process_that_died_is_replaced():
     planner = Planner()
     try:

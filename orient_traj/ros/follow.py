@@ -381,13 +381,7 @@ class Follower:
     def _budget_ns(self):
         if not self._recent:
             return FIRST_BUDGET_NS
-        # The 90th percentile (numpy's linear rule), in floats: numpy's takes 30 µs.
-        recent = sorted(self._recent)
-        at = 0.9 * (len(recent) - 1)
-        low = int(at)
-        high = min(low + 1, len(recent) - 1)
-        p90 = recent[low] + (recent[high] - recent[low]) * (at - low)
-        return max(MIN_BUDGET_NS, int(p90 * MARGIN))
+        return max(MIN_BUDGET_NS, int(np.percentile(self._recent, 90) * MARGIN))
 
     def _follow(self, request):
         node = self._node

@@ -1,5 +1,4 @@
 """The representation kinds (README, Orientation text): names, value counts and conversions."""
-import math
 import re
 from typing import NamedTuple
 
@@ -121,24 +120,6 @@ def _check_quaternions(q, name, single):
     return q / norm[:, None]
 
 
-def _one_quaternion(values):
-    """
-    Normalize one float quaternion (4,) as the checks below do, in floats; None if bad.
-
-    The same operations in the same order as :func:`safe_norm` and the division by it, so
-    the same result; a bad one (None) takes the checks' way, which names what is wrong.
-    """
-    x, y, z, w = values.tolist()
-    top = max(abs(x), abs(y), abs(z), abs(w))
-    if not (math.isfinite(x + y + z + w) and top > 0):
-        return None
-    a, b, c, d = x / top, y / top, z / top, w / top
-    norm = top * math.sqrt(a * a + b * b + c * c + d * d)
-    if not abs(norm - 1) <= QUATERNION_NORM_LIMIT:
-        return None
-    return values / norm
-
-
 def to_quaternion(kind: 'str | Kind', values: npt.ArrayLike, *, name: str = 'values',
                   orthonormalize: bool = False) -> np.ndarray:
     """
@@ -173,11 +154,6 @@ def to_quaternion(kind: 'str | Kind', values: npt.ArrayLike, *, name: str = 'val
 
     """
     spec = parse_kind(kind, name=name) if isinstance(kind, str) else kind
-    if spec.base == 'quaternion' and isinstance(values, np.ndarray) and \
-            values.shape == (4,) and values.dtype == np.float64:
-        q = _one_quaternion(values)
-        if q is not None:
-            return q
     rows, single = _rows(values, spec, name)
     scale = np.pi / 180 if spec.degrees else 1.0
     if spec.base == 'quaternion':

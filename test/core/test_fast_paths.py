@@ -312,24 +312,3 @@ def test_fast_paths_at_no_turn_and_at_half_turns(turn):
         want = interpolate.kinematics(jet(keys, seg, h))
         signs = np.sign(np.einsum('ij,ij->i', got[0], want[0]))[:, None]
         assert_same((got[0] * signs,) + got[1:], want, rtol=1e-9)
-
-
-def test_one_quaternion_is_normalized_as_the_checks_of_many_do():
-    """The float path of a single (4,) quaternion equals the array path, bit for bit."""
-    from orient_traj.rotations.kinds import QUATERNION_NORM_LIMIT, to_quaternion
-    rng = np.random.default_rng(3)
-    q = rng.normal(size=(400, 4))
-    # Norms across the whole accepted band, close to its edges, and 1.
-    edge = 0.999 * QUATERNION_NORM_LIMIT
-    norms = np.r_[rng.uniform(1 - QUATERNION_NORM_LIMIT, 1 + QUATERNION_NORM_LIMIT, 397),
-                  1 - edge, 1 + edge, 1.0]
-    q *= (norms / np.linalg.norm(q, axis=1))[:, None]
-    for row in q:
-        assert np.array_equal(to_quaternion('quaternion', row),
-                              to_quaternion('quaternion', row[None])[0])
-    for bad, rule in (([0.0, 0.0, 0.0, 0.0], 'must not be all zeros'),
-                      ([0.0, 0.0, 0.0, 2.0], 'must have unit norm'),
-                      ([np.nan, 0.0, 0.0, 1.0], 'must be finite'),
-                      ([1e308, 1e308, 1e308, 1e308], 'must have unit norm')):
-        with pytest.raises(ValueError, match=rule):
-            to_quaternion('quaternion', np.array(bad), name='goal')

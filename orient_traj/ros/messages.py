@@ -414,12 +414,10 @@ class SphereView:
         """Return the serialized view of `quaternions` (``points``, 4), stamped `stamp_ns`."""
         quats = np.asarray(quaternions, dtype=np.float64)
         rotations = ot.from_quaternion(quats, 'matrix').reshape(-1, 3, 3)
-        picked = np.unique(np.linspace(0, len(quats) - 1, max(2, self.frames)).round().astype(int))
-        lines = np.zeros((len(picked), 3, 2, 3))
-        lines[:, :, 1] = rotations[picked].transpose(0, 2, 1)
+        lines = _frame_lines(rotations[_frame_samples(len(quats), self.frames)])
         data = bytearray(self._template.stamped([stamp_ns]))
         order = self._template.order + 'f8'
-        values = [rotations[:, :, axis] for axis in range(3)] + [lines.reshape(-1, 3)]
+        values = [rotations[:, :, axis] for axis in range(3)] + [lines]
         for (at, count), value in zip(self._at, values):
             np.frombuffer(data, order, count=count, offset=at)[:] = value.ravel()
         return bytes(data)
@@ -474,6 +472,18 @@ def _marker(header, ns, marker_id, kind, width, rgba=(1.0, 1.0, 1.0, 1.0)):
     return marker
 
 
+def _frame_samples(count, frames):
+    """Index the samples of `count` drawn as frames: `frames` evenly spaced, both ends in."""
+    return np.unique(np.linspace(0, count - 1, max(2, frames)).round().astype(int))
+
+
+def _frame_lines(rotations):
+    """Return the LINE_LIST points (6·F, 3) of F frames (F, 3, 3): origin to each axis tip."""
+    lines = np.zeros((len(rotations), 3, 2, 3))
+    lines[:, :, 1] = rotations.transpose(0, 2, 1)
+    return lines.reshape(-1, 3)
+
+
 def markers(frame_id, stamp_ns, quaternions, *, frames=5, max_points=1000):
     """
     Return the unit-sphere view of a run (the paper's figure 10) as a `MarkerArray`.
@@ -514,12 +524,10 @@ def markers(frame_id, stamp_ns, quaternions, *, frames=5, max_points=1000):
         trace = _marker(header, 'trace', axis, Marker.LINE_STRIP, 0.01, rgb + (1.0,))
         trace.points = _points(rotations[:, :, axis])
         result.append(trace)
-    picked = np.unique(np.linspace(0, count - 1, max(2, frames)).round().astype(int))
-    axes = ot.from_quaternion(quats[picked], 'matrix').reshape(-1, 3, 3).transpose(0, 2, 1)
-    lines = np.zeros((len(picked), 3, 2, 3))
-    lines[:, :, 1] = axes
+    picked = _frame_samples(count, frames)
     frame_marker = _marker(header, 'frames', 0, Marker.LINE_LIST, 0.02)
-    frame_marker.points = _points(lines.reshape(-1, 3))
+    frame_marker.points = _points(_frame_lines(
+        ot.from_quaternion(quats[picked], 'matrix').reshape(-1, 3, 3)))
     frame_marker.colors = [ColorRGBA(r=r, g=g, b=b, a=1.0)
                            for r, g, b in _AXIS_COLORS * len(picked) for _ in range(2)]
     result.append(frame_marker)

@@ -130,6 +130,13 @@ class Process:
         self.line(rf'run {number} completed', since)
         return number
 
+    def run_to_end(self):
+        """Start a run with the parameters set, wait until it completes; return its stream."""
+        since = self.mark()
+        assert self.start().success
+        self.completed(since)
+        return self.stream()
+
     def stream(self, count=None):
         """Return the samples received so far: stamps (ns), q (N, 4), ω (N, 3)."""
         if count is not None:
@@ -267,16 +274,10 @@ def test_start_current_begins_each_run_where_the_last_ended(fresh):
     """With start: current, a run begins at the last published orientation."""
     node = fresh
     node.configure(start='current', goal='rpy_deg(0, 0, 40)')
-    since = node.mark()
-    assert node.start().success
-    node.completed(since)
-    _, first_q, first_w = node.stream()
+    _, first_q, first_w = node.run_to_end()
     for text in ('rpy_deg(30, 0, 0)', 'axis_angle(0, 1, 0, 0.7)'):
         node.configure(goal=text)
-        since = node.mark()
-        assert node.start().success
-        node.completed(since)
-        stamps, q, w = node.stream()
+        stamps, q, w = node.run_to_end()
         np.testing.assert_array_equal(q[0], first_q[-1])
         np.testing.assert_array_equal(w[0], 0.0)
         assert_continuous(stamps, q, w)
@@ -288,10 +289,7 @@ def test_plan_with_start_current_starts_where_the_last_run_ended(fresh):
     """~/plan's start: current is the last published orientation once a run has ended."""
     node = fresh
     node.configure(start='current', goal='rpy_deg(0, 0, 40)')
-    since = node.mark()
-    assert node.start().success
-    node.completed(since)
-    _, q, _ = node.stream()
+    _, q, _ = node.run_to_end()
     # All zeros: the parameters (start: current, the goal); the run ended there.
     request = GetPlan.Request()
     request.start.pose.orientation.w = request.goal.pose.orientation.w = 0.0
@@ -305,10 +303,7 @@ def test_plan_with_start_current_starts_where_the_last_run_ended(fresh):
 def test_an_idle_goal_starts_a_run_from_the_last_orientation(fresh):
     """A goal with no run streaming: a run from the last published orientation at rest."""
     node = fresh
-    since = node.mark()
-    assert node.start().success
-    node.completed(since)
-    _, before, _ = node.stream()
+    _, before, _ = node.run_to_end()
     goal = unit([1.0, -2.0, 0.5], 1.2)
     since = node.mark()
     node.goal(goal, frame_id='world')

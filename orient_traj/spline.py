@@ -194,9 +194,6 @@ def _scalars(n, rows=11):
     return out
 
 
-# The rows of the chart's four cross products (left × right) and the cyclic components.
-_LEFT, _RIGHT = np.array([[0], [0], [0], [1]]), np.array([[1], [2], [3], [2]])
-_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 # The binomial weights of a first derivative in the first and second derivatives of a product.
 _ONCE_TWICE = np.array([[1.0], [2.0]])
 
@@ -245,11 +242,15 @@ def _chart_kinematics(rates, quaternion=True):
     dcs = first[1] + second[0]
     ddcs = first[2] + 2 * second[1] + c * s2
     # φ × φ̇, φ × φ̈, φ × φ⃛ + φ̇ × φ̈ (the rates of φ × φ̇): component i is
-    # l_(i+1)·r_(i+2) − l_(i+2)·r_(i+1) of each pair l × r.
-    cross = rates[_LEFT, _NEXT] * rates[_RIGHT, _AFTER]
-    cross -= rates[_LEFT, _AFTER] * rates[_RIGHT, _NEXT]
-    cross[2] += cross[3]
-    cross = cross[:3]
+    # l_(i+1)·r_(i+2) − l_(i+2)·r_(i+1) of each pair l × r. With the components cycled
+    # (x, y, z, x, y), those of i + 1 and i + 2 are slices: no gathers, which cost several
+    # times as much on the thousands of samples of a plan.
+    cycled = np.concatenate([rates, rates[:, :2]], axis=1)
+    cross = cycled[0, 1:4] * cycled[1:4, 2:5]
+    cross -= cycled[0, 2:5] * cycled[1:4, 1:4]
+    rest = cycled[1, 1:4] * cycled[2, 2:5]
+    rest -= cycled[1, 2:5] * cycled[2, 1:4]
+    cross[2] += rest
     # ω = A·φ̇ + b·(φ × φ̇) + c·s·φ, and its two derivatives by Leibniz's rule: each term's
     # function times the vector's rates (ω, α, j), its derivative times them once and twice
     # (α, j), its second derivative times the vector (j).

@@ -85,20 +85,32 @@ def wait(condition, what, timeout=20.0, poll=0.01):
         time.sleep(poll)
 
 
-def plan_helper(pid):
-    """Return the pid of the ~/plan helper process of the node process `pid`."""
+def _spawned(pid, planner):
+    """Return the pid of the node process `pid`'s planner of goals, or of its ~/plan helper."""
     found = []
     for task in os.listdir(f'/proc/{pid}/task'):
         with open(f'/proc/{pid}/task/{task}/children') as listed:
             for child in listed.read().split():
                 with open(f'/proc/{child}/comm', 'rb') as comm:
-                    if comm.read().strip() == PROCESS_NAME.encode():
-                        continue  # the node's planner of goals, not ~/plan's helper
+                    # The planner of goals names itself; ~/plan's helper does not.
+                    if (comm.read().strip() == PROCESS_NAME.encode()) != planner:
+                        continue
                 with open(f'/proc/{child}/cmdline', 'rb') as cmdline:
                     if b'spawn_main' in cmdline.read():
                         found.append(int(child))
-    assert len(found) == 1, f'node {pid} has {len(found)} ~/plan helpers'
+    what = 'planners of goals' if planner else '~/plan helpers'
+    assert len(found) == 1, f'node {pid} has {len(found)} {what}'
     return found[0]
+
+
+def plan_helper(pid):
+    """Return the pid of the ~/plan helper process of the node process `pid`."""
+    return _spawned(pid, planner=False)
+
+
+def goal_planner(pid):
+    """Return the pid of the planner process of goals of the node process `pid`."""
+    return _spawned(pid, planner=True)
 
 
 def fifo_allowed(priority):

@@ -22,7 +22,7 @@ from orient_traj import follow
 from orient_traj.bag.recorder import retarget_record
 from orient_traj.errors import clip, fail, shown
 from orient_traj.follow import keys_of, Replan
-from orient_traj.ros import messages, parameters
+from orient_traj.ros import messages, parameters, realtime
 from orient_traj.ros.streamer import Program, refused, RunError
 from orient_traj.text import format_orientation
 
@@ -197,7 +197,9 @@ class Planner:
         self._ready = False
         context = multiprocessing.get_context('spawn')
         self._connection, child = context.Pipe()
-        self._process = context.Process(target=follow.serve, args=(child,),
+        # At ordinary scheduling under a node started at a real-time policy: the stream
+        # preempts it (see realtime).
+        self._process = context.Process(target=realtime.ordinary, args=(follow.serve, child),
                                         name='orient_traj planner', daemon=True)
         self._process.start()
         child.close()

@@ -195,8 +195,8 @@ class OrientTrajNode(parameters.Gate, Node):
             + ('' if values['autostart'] else '; call ~/start to stream'))
         policy = realtime.describe()
         if policy is not None:
-            self.get_logger().info(f'real-time: streaming at {policy}; ~/plan answered at '
-                                   'ordinary scheduling')
+            self.get_logger().info(f'real-time: streaming at {policy}; ~/plan answered and '
+                                   'goals planned at ordinary scheduling')
         if values['autostart']:
             if self._clock_missing():
                 self._waiting_for_clock = True

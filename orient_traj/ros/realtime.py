@@ -8,7 +8,9 @@ so every thread of the node (the streaming thread, the executor, the recorder) t
 above all ordinary processes, and none of them can be preempted by ordinary load while it
 holds Python's global lock, which would hold up the streaming thread in turn. The ~/plan
 helper process is the exception: its answers are heavy and may come at any rate, so it
-goes back to ordinary scheduling (see :func:`normal_scheduling`).
+goes back to ordinary scheduling (see :func:`normal_scheduling`). So does the planner
+process of goals (:func:`ordinary`): at the stream's policy, its plans would take one of
+the cores from the stream whenever it woke.
 
 """
 import os
@@ -69,3 +71,14 @@ def normal_scheduling():
             continue  # the thread has ended meanwhile
         changed += moved
     return changed
+
+
+def ordinary(target, *args):
+    """
+    Call ``target(*args)`` at ordinary scheduling: a child process's target.
+
+    The child inherits its parent's policy; it has imported `target`'s module under it
+    by the time this runs.
+    """
+    normal_scheduling()
+    return target(*args)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
-from support import fifo_allowed, NODE, plan_helper, spun_client, wait
+from support import fifo_allowed, goal_planner, NODE, plan_helper, spun_client, wait
 
 PRIORITY = 10
 
@@ -110,9 +110,11 @@ def test_node_streams_at_its_policy_and_plans_at_ordinary_scheduling(client):
         assert len(answer(client, GetPlan, 'plan', ask).plan.poses) == expected
 
         # Every thread of the node (streaming, executor, middleware) at the policy it was
-        # started with; the ~/plan helper, and every thread of it, at ordinary scheduling.
+        # started with; the ~/plan helper and the planner of goals, and every thread of
+        # them, at ordinary scheduling (the node is ready once both have started).
         assert set(threads(node.pid)) == {(os.SCHED_FIFO, PRIORITY)}
         assert set(threads(plan_helper(node.pid))) == {(os.SCHED_OTHER, 0)}
+        assert set(threads(goal_planner(node.pid))) == {(os.SCHED_OTHER, 0)}
 
         assert answer(client, Trigger, 'start', Trigger.Request()).success
         wait(lambda: len(stamps) >= expected, 'the samples')
@@ -123,5 +125,5 @@ def test_node_streams_at_its_policy_and_plans_at_ordinary_scheduling(client):
         status = node.wait(timeout=10)
     log = node.stderr.read()
     assert status == 0, log
-    assert f'real-time: streaming at SCHED_FIFO {PRIORITY}; ~/plan answered at ordinary ' \
-           'scheduling' in log
+    assert f'real-time: streaming at SCHED_FIFO {PRIORITY}; ~/plan answered and goals ' \
+           'planned at ordinary scheduling' in log

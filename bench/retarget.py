@@ -4,10 +4,10 @@
 # (~/pose and ~/twist, deep queues): the first streams plainly, the second gets a seeded
 # random unit quaternion on ~/goal every 100 ms for 10 s from this process. Over each
 # 10 s window: samples lost, repeated or off the 1 ms grid; lateness (receipt - stamp);
-# the node's CPU (/proc). With goals also: retarget latency from the bag's
-# orient_traj.retarget.<n> records (node side) and from here (goal published -> the first
-# sample of its plan received), goals followed vs sent, and the largest per-sample change
-# of omega and of alpha (finite difference) against the limits.
+# the CPU of the node and of its helper processes (/proc). With goals also: retarget
+# latency from the bag's orient_traj.retarget.<n> records (node side) and from here (goal
+# published -> the first sample of its plan received), goals followed vs sent, and the
+# largest per-sample change of omega and of alpha (finite difference) against the limits.
 #     .venv/bin/python bench/retarget.py [--seconds 10] [--interval 0.1] [--seed 7]
 import argparse
 import gc
@@ -55,10 +55,25 @@ TARGET_CPU_RATIO = 1.5
 
 
 def cpu_seconds(pid):
-    """Return user + system CPU seconds of process `pid` so far."""
-    with open(f'/proc/{pid}/stat') as stat:
-        fields = stat.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    """
+    Return the user + system CPU seconds so far of process `pid` and all it started.
+
+    The node's planner process of goals and its ~/plan helper are its own work: their CPU
+    counts, and that of any child already reaped (cutime, cstime).
+    """
+    ticks, todo = 0, [pid]
+    while todo:
+        process = todo.pop()
+        try:
+            with open(f'/proc/{process}/stat') as stat:
+                fields = stat.read().rsplit(')', 1)[1].split()
+            ticks += sum(int(fields[k]) for k in (11, 12, 13, 14))
+            for task in os.listdir(f'/proc/{process}/task'):
+                with open(f'/proc/{process}/task/{task}/children') as listed:
+                    todo += [int(child) for child in listed.read().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # ended meanwhile: reaped, it is in its parent's cutime
+    return ticks / os.sysconf('SC_CLK_TCK')
 
 
 def angular(data):
@@ -438,7 +453,7 @@ def main():
     row('  node: late ticks, max (ms)', f'{node_says(followed, "late_ticks")}, '
         f'{node_says(followed, "max_lateness_ms")}', f'{node_says(plain, "late_ticks")}, '
         f'{node_says(plain, "max_lateness_ms")}')
-    row('node CPU (% of one core)', f'{100 * followed["cpu"]:.1f}',
+    row('node+helpers CPU (% of a core)', f'{100 * followed["cpu"]:.1f}',
         f'{100 * plain["cpu"]:.1f}', f'<= {TARGET_CPU_RATIO:g}x plain',
         cpu_ratio <= TARGET_CPU_RATIO)
     row('  ratio', f'{cpu_ratio:.2f}')

@@ -27,7 +27,8 @@ from orient_traj.ros.streamer import Program, refused, RunError
 from orient_traj.text import format_orientation
 
 NS_PER_S = messages.NS_PER_S
-# Messages made at once of a followed plan: its first ones are needed within a sample.
+# Messages made at once of a followed plan: its first ones are needed within a sample (the
+# chunks after them grow: see messages.Serialized).
 SPLICE_CHUNK = 16
 # How far off unit a goal's quaternion may be.
 UNIT_TOLERANCE = 1e-2

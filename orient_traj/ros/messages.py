@@ -131,7 +131,8 @@ class Serialized:
     scale : float
         Every value is multiplied by this (-1 for pingpong's way back).
     chunk : int
-        Messages made at once (fewer: the first are ready sooner).
+        Messages made at once at first (fewer: the first are ready sooner); each later
+        chunk holds twice as many as the one before, until one holds `CHUNK` or more.
 
     """
 
@@ -153,10 +154,19 @@ class Serialized:
         self._template = np.frombuffer(data[at + 8:], np.uint8)
         self._offsets = [offset - at - 8 for offset in offsets]
         # (first row, rows): the chunk the streaming thread is in.
-        self._chunk = (0, self._rows(0))
+        self._chunk = (0, self._rows(0, self._chunk_size))
 
-    def _rows(self, first):
-        stop = min(first + self._chunk_size, self._count)
+    def _bounds(self, i):
+        """Return (first row, length) of the chunk of message `i`."""
+        first, size = 0, self._chunk_size
+        while size < CHUNK and i >= first + size:
+            first, size = first + size, 2 * size
+        if i >= first + size:
+            first += (i - first) // size * size
+        return first, size
+
+    def _rows(self, first, size):
+        stop = min(first + size, self._count)
         rows = np.tile(self._template, (stop - first, 1))
         parts = [part[first:stop] for part in self._parts]
         if self._scale != 1.0:
@@ -174,8 +184,8 @@ class Serialized:
         if not first <= i < first + len(rows):
             if not 0 <= i < self._count:
                 raise IndexError(f'message {i} of {self._count}')
-            first = i - i % self._chunk_size
-            rows = self._rows(first)
+            first, size = self._bounds(i)
+            rows = self._rows(first, size)
             self._chunk = (first, rows)
         return (self._head + self._stamp.pack(*divmod(ns, NS_PER_S))
                 + rows[i - first].tobytes())

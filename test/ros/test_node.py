@@ -691,6 +691,30 @@ def test_serialized_rows_match_ordinary_serialization():
         assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == columns[i].tolist()
 
 
+def test_serialized_chunks_grow_from_the_first_and_every_row_is_right():
+    # A followed plan's first messages are made at once, a few; the chunks after it grow
+    # (twice as long each, up to CHUNK), tiling the rows in any order they are asked for.
+    rng = np.random.default_rng(5)
+    count = 3 * messages.CHUNK + 77
+    columns = rng.normal(size=(count, 7))
+    rows = messages.Serialized(PoseStamped, 'f', messages.POSE_FIELDS, columns, chunk=3)
+    chunks = []
+    for i in range(count):
+        rows.stamped(i, 0)
+        if not chunks or chunks[-1] != rows._chunk[0]:
+            chunks.append(rows._chunk[0])
+    sizes = np.diff(chunks + [count]).tolist()
+    growing = [3 * 2**k for k in range(20) if 3 * 2**k < messages.CHUNK]
+    assert chunks[0] == 0 and sizes[:len(growing)] == growing
+    assert all(size == 3 * 2**len(growing) for size in sizes[len(growing):-1])
+    assert 0 < sizes[-1] <= 3 * 2**len(growing)
+    for i in rng.permutation(count)[:300].tolist() + [0, count - 1, 2, 3, 8, 9]:
+        msg = deserialize_message(rows.stamped(i, 10**9 + i), PoseStamped)
+        p, o = msg.pose.position, msg.pose.orientation
+        assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == columns[i].tolist()
+        assert nanoseconds(msg.header) == 10**9 + i
+
+
 def test_restamped_path_matches_a_path_built_with_its_stamps():
     rng = np.random.default_rng(11)
     quats = Rotation.random(50, random_state=rng).as_quat()

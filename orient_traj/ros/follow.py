@@ -27,9 +27,11 @@ from orient_traj.ros.streamer import Program, refused, RunError
 from orient_traj.text import format_orientation
 
 NS_PER_S = messages.NS_PER_S
-# Messages made at once of a followed plan: its first ones are needed within a sample (the
-# chunks after them grow: see messages.Serialized).
+# Messages made at once of a followed plan: its first ones are needed within a sample. The
+# chunks after them grow to SPLICE_MOST (see messages.Serialized): before the plan is
+# sampled whole (a newer goal came first), the streaming thread samples each chunk itself.
 SPLICE_CHUNK = 16
+SPLICE_MOST = 256
 # How far off unit a goal's quaternion may be.
 UNIT_TOLERANCE = 1e-2
 # The planning time first assumed (ns of the node's clock), and the least: each plan is
@@ -132,14 +134,14 @@ def splice_rows(replan, position, frame_id):
     sampler = _Sampler(replan, np.asarray(position, dtype=float))
     q, omega = _Column(sampler, 'q', 4), _Column(sampler, 'omega', 3)
     position = _Column(sampler, 'position', 3)
-    chunk = SPLICE_CHUNK
+    chunks = {'chunk': SPLICE_CHUNK, 'most': SPLICE_MOST}
     return {
         'pose': messages.Serialized(messages.PoseStamped, frame_id, messages.POSE_FIELDS,
-                                    position, q, chunk=chunk),
+                                    position, q, **chunks),
         'orientation': messages.Serialized(messages.QuaternionStamped, frame_id,
-                                           messages.ORIENTATION_FIELDS, q, chunk=chunk),
+                                           messages.ORIENTATION_FIELDS, q, **chunks),
         'twist': messages.Serialized(messages.TwistStamped, frame_id, messages.TWIST_FIELDS,
-                                     omega, chunk=chunk),
+                                     omega, **chunks),
         'state': sampler.state,
     }
 

@@ -132,13 +132,17 @@ class Serialized:
         Every value is multiplied by this (-1 for pingpong's way back).
     chunk : int
         Messages made at once at first (fewer: the first are ready sooner); each later
-        chunk holds twice as many as the one before, until one holds `CHUNK` or more.
+        chunk holds twice as many as the one before, until one holds `most` or more.
+    most : int
+        The chunk size the chunks grow to.
 
     """
 
-    def __init__(self, msg_type, frame_id, fields, *columns, scale=1.0, chunk=CHUNK):
+    def __init__(self, msg_type, frame_id, fields, *columns, scale=1.0, chunk=CHUNK,
+                 most=CHUNK):
         data, at, order, offsets = _layout(msg_type, frame_id, tuple(fields))
         self._chunk_size = int(chunk)
+        self._most = int(most)
         self._parts = [part if hasattr(part, 'shape') and not isinstance(part, np.ndarray)
                        else np.asarray(part, dtype=np.float64) for part in columns]
         if (any(part.ndim != 2 for part in self._parts)
@@ -159,7 +163,7 @@ class Serialized:
     def _bounds(self, i):
         """Return (first row, length) of the chunk of message `i`."""
         first, size = 0, self._chunk_size
-        while size < CHUNK and i >= first + size:
+        while size < self._most and i >= first + size:
             first, size = first + size, 2 * size
         if i >= first + size:
             first += (i - first) // size * size

@@ -693,18 +693,19 @@ def test_serialized_rows_match_ordinary_serialization():
 
 def test_serialized_chunks_grow_from_the_first_and_every_row_is_right():
     # A followed plan's first messages are made at once, a few; the chunks after it grow
-    # (twice as long each, up to CHUNK), tiling the rows in any order they are asked for.
+    # (twice as long each, up to most), tiling the rows in any order they are asked for.
     rng = np.random.default_rng(5)
-    count = 3 * messages.CHUNK + 77
+    count = 3 * 1000 + 77
     columns = rng.normal(size=(count, 7))
-    rows = messages.Serialized(PoseStamped, 'f', messages.POSE_FIELDS, columns, chunk=3)
+    rows = messages.Serialized(PoseStamped, 'f', messages.POSE_FIELDS, columns, chunk=3,
+                               most=1000)
     chunks = []
     for i in range(count):
         rows.stamped(i, 0)
         if not chunks or chunks[-1] != rows._chunk[0]:
             chunks.append(rows._chunk[0])
     sizes = np.diff(chunks + [count]).tolist()
-    growing = [3 * 2**k for k in range(20) if 3 * 2**k < messages.CHUNK]
+    growing = [3 * 2**k for k in range(20) if 3 * 2**k < 1000]
     assert chunks[0] == 0 and sizes[:len(growing)] == growing
     assert all(size == 3 * 2**len(growing) for size in sizes[len(growing):-1])
     assert 0 < sizes[-1] <= 3 * 2**len(growing)

@@ -72,7 +72,9 @@ def cpu_seconds(pid):
                 with open(f'/proc/{process}/task/{task}/children') as listed:
                     todo += [int(child) for child in listed.read().split()]
         except (FileNotFoundError, ProcessLookupError):
-            continue  # ended meanwhile: reaped, it is in its parent's cutime
+            # Ended meanwhile: its parent's cutime has it from the next reading on (this
+            # one may miss it, never counts it twice).
+            continue
     return ticks / os.sysconf('SC_CLK_TCK')
 
 

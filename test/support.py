@@ -85,22 +85,30 @@ def wait(condition, what, timeout=20.0, poll=0.01):
         time.sleep(poll)
 
 
-def _spawned(pid, planner):
-    """Return the pid of the node process `pid`'s planner of goals, or of its ~/plan helper."""
-    found = []
-    for task in os.listdir(f'/proc/{pid}/task'):
-        with open(f'/proc/{pid}/task/{task}/children') as listed:
-            for child in listed.read().split():
-                with open(f'/proc/{child}/comm', 'rb') as comm:
-                    # The planner of goals names itself; ~/plan's helper does not.
-                    if (comm.read().strip() == PROCESS_NAME.encode()) != planner:
-                        continue
-                with open(f'/proc/{child}/cmdline', 'rb') as cmdline:
-                    if b'spawn_main' in cmdline.read():
-                        found.append(int(child))
+def _spawned(pid, planner, timeout=20.0):
+    """
+    Return the pid of the node process `pid`'s planner of goals, or of its ~/plan helper.
+
+    The planner names itself as it starts (the node is ready only once it has); until it
+    has, the two are told apart by waiting for it.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        found = {True: [], False: []}
+        for task in os.listdir(f'/proc/{pid}/task'):
+            with open(f'/proc/{pid}/task/{task}/children') as listed:
+                for child in listed.read().split():
+                    with open(f'/proc/{child}/cmdline', 'rb') as cmdline:
+                        if b'spawn_main' not in cmdline.read():
+                            continue
+                    with open(f'/proc/{child}/comm', 'rb') as comm:
+                        found[comm.read().strip() == PROCESS_NAME.encode()].append(int(child))
+        if len(found[True]) == 1 or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
     what = 'planners of goals' if planner else '~/plan helpers'
-    assert len(found) == 1, f'node {pid} has {len(found)} {what}'
-    return found[0]
+    assert len(found[planner]) == 1, f'node {pid} has {len(found[planner])} {what}'
+    return found[planner][0]
 
 
 def plan_helper(pid):

@@ -112,8 +112,9 @@ class Serialized:
     N serialized messages of one stamped type, made a chunk at a time as they are published.
 
     Only the value columns are kept (views of the trajectory's arrays where they can be); a
-    message's bytes are written from a template when its chunk of `CHUNK` rows is first
-    asked for, so a run of millions of samples holds no bytes per sample beyond its arrays.
+    message's bytes are written from a template when its chunk of rows (`CHUNK`, or see
+    `chunk`) is first asked for, so a run of millions of samples holds no bytes per sample
+    beyond its arrays.
     The stamp is written at publish time.
 
     Parameters
@@ -131,10 +132,11 @@ class Serialized:
     scale : float
         Every value is multiplied by this (-1 for pingpong's way back).
     chunk : int
-        Messages made at once at first (fewer: the first are ready sooner); each later
-        chunk holds twice as many as the one before, until one holds `most` or more.
+        Messages made at once at first (fewer: the first are ready sooner), >= 1; each
+        later chunk holds twice as many as the one before, until one holds `most` or more
+        (`chunk`·2^k, the first at least `most`): all later chunks hold that many.
     most : int
-        The chunk size the chunks grow to.
+        Where the chunks stop growing (see `chunk`).
 
     """
 
@@ -143,6 +145,8 @@ class Serialized:
         data, at, order, offsets = _layout(msg_type, frame_id, tuple(fields))
         self._chunk_size = int(chunk)
         self._most = int(most)
+        if self._chunk_size < 1:
+            raise ValueError(f'{msg_type.__name__}: chunk must be >= 1, not {chunk!r}')
         self._parts = [part if hasattr(part, 'shape') and not isinstance(part, np.ndarray)
                        else np.asarray(part, dtype=np.float64) for part in columns]
         if (any(part.ndim != 2 for part in self._parts)

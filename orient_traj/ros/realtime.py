@@ -40,11 +40,14 @@ def describe(pid=0):
 
 def normal_scheduling():
     """
-    Put every thread of this process back to ordinary scheduling, at a nice value >= 0.
+    Put every thread of this process at a real-time policy back to ordinary scheduling.
 
-    Threads made later inherit it from the thread that makes them. Threads that imports
-    have started already (numpy's BLAS pool, say) are changed too, where the platform
-    lists them (/proc/self/task). Lowering one's own priority needs no privilege.
+    And every one at a nice value below 0 at 0. Threads made later inherit it from the
+    thread that makes them. Threads that imports have started already (numpy's BLAS pool,
+    say) are changed too, where the platform lists them (/proc/self/task). Lowering one's
+    own priority needs no privilege; a thread below ordinary scheduling (SCHED_IDLE,
+    SCHED_BATCH, a nice value above 0) stays there, and so does one the platform refuses
+    to change.
 
     Returns
     -------
@@ -61,7 +64,9 @@ def normal_scheduling():
     changed = 0
     for tid in threads:
         try:
-            moved = os.sched_getscheduler(tid) & ~_RESET_ON_FORK != os.SCHED_OTHER
+            # Only from a real-time policy: a process started below ordinary scheduling
+            # (SCHED_IDLE, SCHED_BATCH) stays there, where raising it takes a privilege.
+            moved = os.sched_getscheduler(tid) & ~_RESET_ON_FORK in _NAMES
             if moved:
                 os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
             if os.getpriority(os.PRIO_PROCESS, tid) < 0:
@@ -69,6 +74,8 @@ def normal_scheduling():
                 moved = True
         except ProcessLookupError:
             continue  # the thread has ended meanwhile
+        except PermissionError:
+            continue  # as it is: a platform that forbids even lowering one's priority
         changed += moved
     return changed
 

@@ -64,6 +64,23 @@ def test_normal_scheduling_moves_every_thread(prefix, policy, nice, described):
     assert now is None
 
 
+@pytest.mark.parametrize('prefix, policy, nice', [
+    (['chrt', '-i', '0'], os.SCHED_IDLE, 0),
+    (['chrt', '-b', '0'], os.SCHED_BATCH, 0),
+    (['nice', '-n', '5'], os.SCHED_OTHER, 5),
+])
+def test_normal_scheduling_leaves_what_is_below_ordinary(prefix, policy, nice):
+    # Raising a thread from SCHED_IDLE takes a privilege (CAP_SYS_NICE): it would fail
+    # in a process started so, which must still start (the planner process of goals).
+    done = subprocess.run([*prefix, sys.executable, '-c', CHILD], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    before, seen_as, changed, after, later, now = json.loads(done.stdout)
+    assert all(entry == [policy, nice] for entry in before) and len(before) >= 4
+    assert seen_as is None and changed == 0 and after == before
+    assert later == [[policy, nice]] and now is None
+
+
 def test_normal_scheduling_changes_nothing_already_normal():
     done = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True,
                           timeout=60)

@@ -125,8 +125,14 @@ class _Sampler:
         return block
 
     def state(self, i):
-        row = self.rows(i, i + 1)
-        return self.position, row['q'][0], row['omega'][0], row['alpha'][0]
+        # From the block kept if it has sample i, else sampled alone: the block is the
+        # streaming thread's, and replacing it would have that chunk sampled again.
+        begin, end, block = self._block
+        if begin is not None and begin <= i < end:
+            k = i - begin
+            return self.position, block['q'][k], block['omega'][k], block['alpha'][k]
+        _, q, omega, alpha, _ = self.replan.sample(i, i + 1)
+        return self.position, q[0], omega[0], alpha[0]
 
 
 def splice_rows(replan, position, frame_id):

@@ -2,7 +2,7 @@
 import numpy as np
 import orient_traj as ot
 from orient_traj.follow import Replan
-from orient_traj.ros.follow import FIRST_SAMPLES, Planner
+from orient_traj.ros.follow import FIRST_SAMPLES, Planner, splice_rows
 from orient_traj.ros.streamer import RunError
 import pytest
 
@@ -83,3 +83,40 @@ def test_an_answer_to_an_earlier_request_is_never_taken_for_a_later_one(planner)
     assert later.count == 501 and later.count != first.count
     _, _, omega, _, _ = later.sample(0, 2)
     np.testing.assert_array_equal(omega[0], 0.0)
+
+
+class _Counted(Replan):
+    """A Replan that counts the samples asked of it."""
+
+    asked = 0
+
+    def sample(self, first, stop):
+        self.asked += stop - first
+        return super().sample(first, stop)
+
+
+def test_the_stream_samples_each_chunk_once_though_states_are_read_meanwhile():
+    # The planner thread reads states (where a plan could start) while the streaming
+    # thread publishes: a state outside the streaming thread's chunk is sampled alone.
+    replan = _Counted(START, OMEGA, ALPHA, GOAL, 500.0, limits=LIMITS)
+    count = replan.count
+    assert count > 2 * 16 + 2 * 256
+    rows = splice_rows(replan, np.zeros(3), 'world')
+    _, q, omega, alpha, _ = Replan(START, OMEGA, ALPHA, GOAL, 500.0, limits=LIMITS).fill()
+    # The chunks: 16, 32, 64, 128, then SPLICE_MOST (256) rows.
+    edges = [0, 16, 48, 112, 240]
+    while edges[-1] < count:
+        edges.append(edges[-1] + 256)
+    alone = 0
+    for i in range(count):
+        for topic in ('pose', 'orientation', 'twist'):
+            rows[topic].stamped(i, i)
+        chunk = np.searchsorted(edges, i, side='right')
+        for j in (i, min(i + 40, count - 1)):  # in the stream's chunk, and maybe ahead
+            # Sampled alone or in a block: the same to rounding.
+            _, qj, wj, aj = rows['state'](j)
+            for got, want in ((qj, q[j]), (wj, omega[j]), (aj, alpha[j])):
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+            alone += j >= edges[chunk]
+    # Every sample once for the stream, and one for each state ahead of its chunk.
+    assert replan.asked == count + alone

@@ -104,7 +104,34 @@ def _layout(msg_type, frame_id, fields):
 
     at_stamp = find(struct.pack(order + 'iI', _SEC, _NANOSEC))
     offsets = tuple(find(struct.pack(order + 'd', _sentinel(k))) for k in range(len(fields)))
+    # header.frame_id, then the first float64 of the body.
+    data = _zero_padding(data, at_stamp + 8, order, _float_alignment(data), min(offsets))
     return data, at_stamp, order, offsets
+
+
+def _float_alignment(data):
+    """Return the alignment of a float64 in CDR `data`: 8 in XCDR1, 4 in XCDR2."""
+    return 8 if data[1] in (0, 1) else 4
+
+
+def _zero_padding(data, string_at, order, align, before):
+    """
+    Return `data` with the bytes between a string and the next `align` boundary zeroed.
+
+    rclpy's serializer leaves those alignment bytes as its buffer held them (heap bytes of
+    this process), so that a template copied into every message would carry them. The
+    string's length is at `string_at`; the boundary, relative to the end of the 4-byte
+    encapsulation header, must be at or before `before` (the next member known), a
+    multiple of `align` before it: else nothing is changed.
+    """
+    (length,) = struct.unpack_from(order + 'I', data, string_at)
+    end = string_at + 4 + length
+    boundary = 4 + -(-(end - 4) // align) * align
+    if not (end <= boundary <= before and (before - boundary) % align == 0):
+        return data
+    out = bytearray(data)
+    out[end:boundary] = bytes(boundary - end)
+    return bytes(out)
 
 
 class Serialized:
@@ -288,6 +315,11 @@ class SerializedPath:
         stamps = [find(struct.pack(order + 'iI', _SEC + k, _NANOSEC)) for k in range(3)]
         fields = [find(struct.pack(order + 'd', value)) for value in values.ravel().tolist()]
         head, first, rest = stamps
+        # Each header.frame_id's alignment bytes (see _zero_padding): the path's, before the
+        # pose count; each pose's, before its position.
+        data = _zero_padding(data, head + 8, order, 4, first - 4)
+        for at, position in ((first, fields[0]), (rest, fields[7])):
+            data = _zero_padding(data, at + 8, order, _float_alignment(data), position)
         if data[first - 4:first] != struct.pack(order + 'I', 2):
             raise RuntimeError('cannot locate the pose count of a Path in its CDR')
         size = len(data) - rest

@@ -716,6 +716,53 @@ def test_serialized_chunks_grow_from_the_first_and_every_row_is_right():
         assert nanoseconds(msg.header) == 10**9 + i
 
 
+def _padding(data, string_at):
+    """Return where the alignment bytes after the CDR string at `string_at` begin and end."""
+    end = string_at + 4 + int.from_bytes(data[string_at:string_at + 4], 'little')
+    return end, 4 + -(-(end - 4) // 8) * 8
+
+
+@pytest.mark.parametrize('frame_id', ['', 'a', 'ab', 'abc', 'map', 'world', 'base_link',
+                                      'x' * 7, 'x' * 8, 'x' * 12])
+def test_messages_carry_zeros_in_their_alignment_bytes_and_serialize_message_s_values(
+        frame_id):
+    # rclpy leaves the bytes that align the body after header.frame_id as its buffer
+    # held them; every message made from a template would carry them.
+    rng = np.random.default_rng(len(frame_id))
+    for msg_type, fields, width in ((PoseStamped, messages.POSE_FIELDS, 7),
+                                    (QuaternionStamped, messages.ORIENTATION_FIELDS, 4),
+                                    (TwistStamped, messages.TWIST_FIELDS, 3)):
+        columns = rng.normal(size=(3, width))
+        rows = messages.Serialized(msg_type, frame_id, fields, columns)
+        for i in range(3):
+            ours = rows.stamped(i, 1_700_000_000_123_456_789 + i)
+            theirs = serialize_message(deserialize_message(ours, msg_type))
+            end, boundary = _padding(ours, 12)
+            assert ours[end:boundary] == bytes(boundary - end)
+            assert ours[:end] == theirs[:end] and ours[boundary:] == theirs[boundary:]
+    quats = Rotation.random(4, random_state=rng).as_quat()
+    path = messages.SerializedPath(frame_id, rng.normal(size=(4, 3)), quats).stamped(
+        10**9, 10**9 + np.arange(4))
+    got = deserialize_message(path, Path)
+    np.testing.assert_array_equal([[p.pose.orientation.x, p.pose.orientation.y,
+                                    p.pose.orientation.z, p.pose.orientation.w]
+                                   for p in got.poses], quats)
+    theirs = serialize_message(got)
+    differ = np.flatnonzero(np.frombuffer(path, np.uint8) != np.frombuffer(theirs, np.uint8))
+    # Only alignment bytes may differ (rclpy's, not ours): after each frame_id string.
+    padding = set()
+    end = 12 + 4 + len(frame_id) + 1
+    padding |= set(range(end, 4 + -(-(end - 4) // 4) * 4))
+    # The poses follow their count, each its frame_id after its stamp.
+    pose = 4 + -(-(end - 4) // 4) * 4 + 4
+    for _ in range(4):
+        pose_end, boundary = _padding(path, pose + 8)
+        padding |= set(range(pose_end, boundary))
+        assert path[pose_end:boundary] == bytes(boundary - pose_end)
+        pose = boundary + 7 * 8
+    assert set(differ.tolist()) <= padding
+
+
 def test_restamped_path_matches_a_path_built_with_its_stamps():
     rng = np.random.default_rng(11)
     quats = Rotation.random(50, random_state=rng).as_quat()

@@ -110,7 +110,7 @@ def _layout(msg_type, frame_id, fields):
 
 
 def _float_alignment(data):
-    """Return the alignment of a float64 in CDR `data`: 8 in XCDR1, 4 in XCDR2."""
+    """Return the alignment of a float64 in CDR `data`: 8 in plain CDR (XCDR1), else 4."""
     return 8 if data[1] in (0, 1) else 4
 
 

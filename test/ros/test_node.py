@@ -723,7 +723,7 @@ def _padding(data, string_at):
 
 
 @pytest.mark.parametrize('frame_id', ['', 'a', 'ab', 'abc', 'map', 'world', 'base_link',
-                                      'x' * 7, 'x' * 8, 'x' * 12])
+                                      'x' * 7, 'x' * 8, 'x' * 12, 'wörld'])
 def test_messages_carry_zeros_in_their_alignment_bytes_and_serialize_message_s_values(
         frame_id):
     # rclpy leaves the bytes that align the body after header.frame_id as its buffer
@@ -751,7 +751,7 @@ def test_messages_carry_zeros_in_their_alignment_bytes_and_serialize_message_s_v
     differ = np.flatnonzero(np.frombuffer(path, np.uint8) != np.frombuffer(theirs, np.uint8))
     # Only alignment bytes may differ (rclpy's, not ours): after each frame_id string.
     padding = set()
-    end = 12 + 4 + len(frame_id) + 1
+    end = 12 + 4 + len(frame_id.encode()) + 1
     padding |= set(range(end, 4 + -(-(end - 4) // 4) * 4))
     # The poses follow their count, each its frame_id after its stamp.
     pose = 4 + -(-(end - 4) // 4) * 4 + 4

@@ -11,6 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.ros import compat
 from rclpy.serialization import serialize_message
+from rosidl_parser import definition
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -104,33 +105,97 @@ def _layout(msg_type, frame_id, fields):
 
     at_stamp = find(struct.pack(order + 'iI', _SEC, _NANOSEC))
     offsets = tuple(find(struct.pack(order + 'd', _sentinel(k))) for k in range(len(fields)))
-    # header.frame_id, then the first float64 of the body.
-    data = _zero_padding(data, at_stamp + 8, order, _float_alignment(data), min(offsets))
-    return data, at_stamp, order, offsets
+    return _zeroed_alignment(msg, data), at_stamp, order, offsets
 
 
-def _float_alignment(data):
-    """Return the alignment of a float64 in CDR `data`: 8 in plain CDR (XCDR1), else 4."""
-    return 8 if data[1] in (0, 1) else 4
+# Bytes of each CDR primitive (rosidl BasicType names).
+_PRIMITIVE_BYTES = {'boolean': 1, 'octet': 1, 'char': 1, 'wchar': 2, 'float': 4, 'double': 8,
+                    'int8': 1, 'uint8': 1, 'int16': 2, 'uint16': 2, 'int32': 4, 'uint32': 4,
+                    'int64': 8, 'uint64': 8}
 
 
-def _zero_padding(data, string_at, order, align, before):
+def _flat(kind, sample):
+    """Return (primitive size, element size) of elements all of one primitive size, or None."""
+    if isinstance(kind, definition.BasicType):
+        size = _PRIMITIVE_BYTES[kind.typename]
+        return size, size
+    if sample is None or not isinstance(kind, definition.NamespacedType):
+        return None
+    sizes = [_PRIMITIVE_BYTES[inner.typename] if isinstance(inner, definition.BasicType)
+             else None for inner in sample.SLOT_TYPES]
+    if not sizes or sizes[0] is None or any(size != sizes[0] for size in sizes):
+        return None
+    return sizes[0], sizes[0] * len(sizes)
+
+
+def _zeroed_alignment(msg, data):
     """
-    Return `data` with the bytes between a string and the next `align` boundary zeroed.
+    Return serialized `msg` (`data`) with every alignment byte zero.
 
-    rclpy's serializer leaves those alignment bytes as its buffer held them (heap bytes of
-    this process), so that a template copied into every message would carry them. The
-    string's length is at `string_at`; the boundary, relative to the end of the 4-byte
-    encapsulation header, must be at or before `before` (the next member known), a
-    multiple of `align` before it: else nothing is changed.
+    rclpy's serializer leaves the bytes that align a member as its buffer held them (heap
+    bytes of this process), and a template copied into every message would repeat them.
+    They are found by walking `msg`'s members as CDR lays them out (plain CDR: a primitive
+    aligned to its size, XCDR2: to at most 4); where the walk does not end with the data
+    (a type it does not know), `data` is returned as it is.
     """
-    (length,) = struct.unpack_from(order + 'I', data, string_at)
-    end = string_at + 4 + length
-    boundary = 4 + -(-(end - 4) // align) * align
-    if not (end <= boundary <= before and (before - boundary) % align == 0):
+    order = '<' if data[1] & 1 else '>'
+    widest = 8 if data[1] in (0, 1) else 4
+    padding = []
+    at = 4
+
+    def align(size):
+        nonlocal at
+        boundary = 4 + -(-(at - 4) // min(size, widest)) * min(size, widest)
+        padding.append((at, boundary))
+        at = boundary
+
+    def count():
+        nonlocal at
+        align(4)
+        (n,) = struct.unpack_from(order + 'I', data, at)
+        at += 4
+        return n
+
+    def member(value, kind):
+        nonlocal at
+        if isinstance(kind, definition.BasicType):
+            size = _PRIMITIVE_BYTES[kind.typename]
+            align(size)
+            at += size
+        elif isinstance(kind, definition.AbstractString):
+            length = count()
+            at += length
+        elif isinstance(kind, definition.NamespacedType):
+            for name, inner in zip(value.__slots__, value.SLOT_TYPES):
+                member(getattr(value, name), inner)
+        elif isinstance(kind, (definition.Array, definition.AbstractSequence)):
+            n = len(value) if isinstance(kind, definition.Array) else count()
+            inner = kind.value_type
+            flat = _flat(inner, value[0] if n else None)
+            if flat is not None:
+                # Elements of primitives of one size (a Point, a ColorRGBA) need no padding
+                # between them: one alignment.
+                size, each = flat
+                if n:
+                    align(size)
+                at += n * each
+            else:
+                for item in value:
+                    member(item, inner)
+        else:
+            raise KeyError(type(kind).__name__)
+
+    try:
+        for name, kind in zip(msg.__slots__, msg.SLOT_TYPES):
+            member(getattr(msg, name), kind)
+    except (KeyError, struct.error):
+        return data
+    # What the middleware adds at the end, to a multiple of 4 (said in the header's options).
+    if not 0 <= len(data) - at < 4:
         return data
     out = bytearray(data)
-    out[end:boundary] = bytes(boundary - end)
+    for begin, end in padding + [(at, len(data))]:
+        out[begin:end] = bytes(end - begin)
     return bytes(out)
 
 
@@ -302,8 +367,9 @@ class SerializedPath:
                              f'{len(quaternions)}')
         sentinel = Restamped.sentinel
         values = _sentinel(np.arange(14, dtype=np.float64)).reshape(2, 7)
-        data = serialize_message(path(frame_id, sentinel(0), sentinel(np.arange(1, 3)),
-                                      values[:, :3], values[:, 3:]))
+        template = path(frame_id, sentinel(0), sentinel(np.arange(1, 3)), values[:, :3],
+                        values[:, 3:])
+        data = _zeroed_alignment(template, serialize_message(template))
         order = self.order = '<' if data[1] & 1 else '>'
 
         def find(pattern):
@@ -315,11 +381,6 @@ class SerializedPath:
         stamps = [find(struct.pack(order + 'iI', _SEC + k, _NANOSEC)) for k in range(3)]
         fields = [find(struct.pack(order + 'd', value)) for value in values.ravel().tolist()]
         head, first, rest = stamps
-        # Each header.frame_id's alignment bytes (see _zero_padding): the path's, before the
-        # pose count; each pose's, before its position.
-        data = _zero_padding(data, head + 8, order, 4, first - 4)
-        for at, position in ((first, fields[0]), (rest, fields[7])):
-            data = _zero_padding(data, at + 8, order, _float_alignment(data), position)
         if data[first - 4:first] != struct.pack(order + 'I', 2):
             raise RuntimeError('cannot locate the pose count of a Path in its CDR')
         size = len(data) - rest
@@ -389,7 +450,7 @@ class Restamped:
     """
 
     def __init__(self, msg, count):
-        data = serialize_message(msg)
+        data = _zeroed_alignment(msg, serialize_message(msg))
         self.order = '<' if data[1] & 1 else '>'
         words = np.frombuffer(data, self.order + 'u4', count=len(data) // 4)
         # CDR aligns a stamp (int32, uint32) on 4 bytes after the 4-byte encapsulation header.

@@ -763,6 +763,39 @@ def test_messages_carry_zeros_in_their_alignment_bytes_and_serialize_message_s_v
     assert set(differ.tolist()) <= padding
 
 
+def _heap_junk():
+    # Freed buffers of nonzero bytes, which the next serialization's buffer may reuse.
+    junk = [bytes([0xA5]) * n for n in range(1, 3000, 7)]
+    del junk
+
+
+def test_every_template_is_the_same_bytes_whatever_the_heap_held():
+    # The markers of a run (a MarkerArray: strings, sequences of points and colors, an
+    # empty image and mesh) and a sphere view: made twice, with the heap's bytes changed
+    # in between, the same bytes, which read back as the message they were made of; they
+    # differ from serialize_message's only where ours are zero (its alignment bytes).
+    quats = Rotation.random(40, random_state=3).as_quat()
+    sentinel = messages.Restamped.sentinel
+    made = []
+    for _ in range(2):
+        _heap_junk()
+        msg = messages.markers('odom', sentinel(0), quats)
+        ours = messages.Restamped(msg, 1).stamped([sentinel(0)])
+        # (Its float32 colours read back rounded: compared with rclpy's own bytes read back.)
+        assert deserialize_message(ours, MarkerArray) == deserialize_message(
+            serialize_message(msg), MarkerArray)
+        _heap_junk()
+        view = messages.SphereView('odom', 40).stamped(quats, 10**9)
+        made.append((ours, view, serialize_message(msg)))
+    assert made[0][:2] == made[1][:2]
+    for ours, theirs in ((made[0][0], made[0][2]),
+                         (made[0][1], serialize_message(deserialize_message(made[0][1],
+                                                                            MarkerArray)))):
+        assert len(ours) == len(theirs)
+        mine, rclpy_s = np.frombuffer(ours, np.uint8), np.frombuffer(theirs, np.uint8)
+        assert (mine[mine != rclpy_s] == 0).all()
+
+
 def test_restamped_path_matches_a_path_built_with_its_stamps():
     rng = np.random.default_rng(11)
     quats = Rotation.random(50, random_state=rng).as_quat()

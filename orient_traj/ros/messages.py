@@ -135,13 +135,16 @@ def _zeroed_alignment(msg, data):
     rclpy's serializer leaves the bytes that align a member as its buffer held them (heap
     bytes of this process), and a template copied into every message would repeat them.
     They are found by walking `msg`'s members as CDR lays them out (plain CDR: a primitive
-    aligned to its size, XCDR2: to at most 4); where the walk does not end with the data
-    (a type it does not know), `data` is returned as it is.
+    aligned to its size, XCDR2: to at most 4; a struct of no members one byte); where the
+    walk does not end with the data, or does not agree with `msg` (a type it does not
+    know), `data` is returned as it is.
     """
     order = '<' if data[1] & 1 else '>'
     widest = 8 if data[1] in (0, 1) else 4
     padding = []
     at = 4
+    # rmw sizes an empty sequence of 8-byte primitives with 4 bytes it never writes.
+    slack = 4
 
     def align(size):
         nonlocal at
@@ -157,7 +160,7 @@ def _zeroed_alignment(msg, data):
         return n
 
     def member(value, kind):
-        nonlocal at
+        nonlocal at, slack
         if isinstance(kind, definition.BasicType):
             size = _PRIMITIVE_BYTES[kind.typename]
             align(size)
@@ -166,10 +169,15 @@ def _zeroed_alignment(msg, data):
             length = count()
             at += length
         elif isinstance(kind, definition.NamespacedType):
+            if not value.SLOT_TYPES:
+                # A struct of no members is one byte (structure_needs_at_least_one_member).
+                at += 1
             for name, inner in zip(value.__slots__, value.SLOT_TYPES):
                 member(getattr(value, name), inner)
         elif isinstance(kind, (definition.Array, definition.AbstractSequence)):
             n = len(value) if isinstance(kind, definition.Array) else count()
+            if n != len(value):
+                raise KeyError("a count that is not the sequence's")
             inner = kind.value_type
             flat = _flat(inner, value[0] if n else None)
             if flat is not None:
@@ -178,6 +186,8 @@ def _zeroed_alignment(msg, data):
                 size, each = flat
                 if n:
                     align(size)
+                elif size == 8:
+                    slack += 4
                 at += n * each
             else:
                 for item in value:
@@ -188,10 +198,11 @@ def _zeroed_alignment(msg, data):
     try:
         for name, kind in zip(msg.__slots__, msg.SLOT_TYPES):
             member(getattr(msg, name), kind)
-    except (KeyError, struct.error):
+    except (KeyError, IndexError, TypeError, AttributeError, struct.error):
         return data
-    # What the middleware adds at the end, to a multiple of 4 (said in the header's options).
-    if not 0 <= len(data) - at < 4:
+    # What the middleware adds at the end: to a multiple of 4 (said in the header's options),
+    # and the slack above.
+    if not 0 <= len(data) - at < slack:
         return data
     out = bytearray(data)
     for begin, end in padding + [(at, len(data))]:

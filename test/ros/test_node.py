@@ -796,6 +796,27 @@ def test_every_template_is_the_same_bytes_whatever_the_heap_held():
         assert (mine[mine != rclpy_s] == 0).all()
 
 
+def test_alignment_bytes_of_empty_structs_and_sequences_are_found_too():
+    # A struct of no members is a byte; rmw sizes an empty float64[] with 4 bytes more.
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+    event = Trigger.Event(request=[Trigger.Request()], response=[])
+    data = bytearray(serialize_message(event))
+    data[49:52] = b'\xa5' * 3  # the padding after the empty request: heap bytes
+    ours = messages._zeroed_alignment(event, bytes(data))
+    mine, given = np.frombuffer(ours, np.uint8), np.frombuffer(bytes(data), np.uint8)
+    assert ours[49:52] == bytes(3) and (mine[mine != given] == 0).all()
+    assert deserialize_message(ours, Trigger.Event) == event
+    for state in (JointState(), JointState(name=['a', 'bb'], position=[1.0, 2.0])):
+        data = bytearray(serialize_message(state))
+        at = len(data) - 8  # the bytes of the end, never written
+        data[at:] = b'\xa5' * 8
+        ours = messages._zeroed_alignment(state, bytes(data))
+        assert ours[at:] == bytes(8)
+        assert deserialize_message(ours, JointState) == deserialize_message(bytes(data),
+                                                                            JointState)
+
+
 def test_restamped_path_matches_a_path_built_with_its_stamps():
     rng = np.random.default_rng(11)
     quats = Rotation.random(50, random_state=rng).as_quat()

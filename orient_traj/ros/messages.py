@@ -94,8 +94,8 @@ def _layout(msg_type, frame_id, fields):
     for k, path in enumerate(fields):
         *parents, leaf = path.split('.')
         setattr(functools.reduce(getattr, parents, msg), leaf, _sentinel(k))
-    data = serialize_message(msg)
-    order = '<' if data[1] & 1 else '>'
+    data = _serialized(msg)
+    order = _byte_order(data)
 
     def find(pattern):
         at = data.find(pattern)
@@ -105,7 +105,17 @@ def _layout(msg_type, frame_id, fields):
 
     at_stamp = find(struct.pack(order + 'iI', _SEC, _NANOSEC))
     offsets = tuple(find(struct.pack(order + 'd', _sentinel(k))) for k in range(len(fields)))
-    return _zeroed_alignment(msg, data), at_stamp, order, offsets
+    return data, at_stamp, order, offsets
+
+
+def _serialized(msg):
+    """Return `msg` serialized as a template: its alignment bytes zero (`_zeroed_alignment`)."""
+    return _zeroed_alignment(msg, serialize_message(msg))
+
+
+def _byte_order(data):
+    """Return the struct byte order of CDR `data`: its encapsulation header says."""
+    return '<' if data[1] & 1 else '>'
 
 
 # Bytes of each CDR primitive (rosidl BasicType names).
@@ -139,7 +149,7 @@ def _zeroed_alignment(msg, data):
     walk does not end with the data, or does not agree with `msg` (a type it does not
     know), `data` is returned as it is.
     """
-    order = '<' if data[1] & 1 else '>'
+    order = _byte_order(data)
     widest = 8 if data[1] in (0, 1) else 4
     padding = []
     at = 4
@@ -380,8 +390,8 @@ class SerializedPath:
         values = _sentinel(np.arange(14, dtype=np.float64)).reshape(2, 7)
         template = path(frame_id, sentinel(0), sentinel(np.arange(1, 3)), values[:, :3],
                         values[:, 3:])
-        data = _zeroed_alignment(template, serialize_message(template))
-        order = self.order = '<' if data[1] & 1 else '>'
+        data = _serialized(template)
+        order = self.order = _byte_order(data)
 
         def find(pattern):
             at = data.find(pattern)
@@ -461,8 +471,8 @@ class Restamped:
     """
 
     def __init__(self, msg, count):
-        data = _zeroed_alignment(msg, serialize_message(msg))
-        self.order = '<' if data[1] & 1 else '>'
+        data = _serialized(msg)
+        self.order = _byte_order(data)
         words = np.frombuffer(data, self.order + 'u4', count=len(data) // 4)
         # CDR aligns a stamp (int32, uint32) on 4 bytes after the 4-byte encapsulation header.
         hits = np.flatnonzero((words[:-1] - np.uint32(_SEC) < count)

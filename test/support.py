@@ -85,16 +85,17 @@ def wait(condition, what, timeout=20.0, poll=0.01):
         time.sleep(poll)
 
 
-def _spawned(pid, planner, timeout=20.0):
+def _spawned(pid, planner):
     """
     Return the pid of the node process `pid`'s planner of goals, or of its ~/plan helper.
 
     The planner names itself as it starts (the node is ready only once it has); until it
     has, the two are told apart by waiting for it.
     """
-    deadline = time.monotonic() + timeout
-    while True:
-        found = {True: [], False: []}
+    found = {}
+
+    def named():
+        found.update({True: [], False: []})
         for task in os.listdir(f'/proc/{pid}/task'):
             with open(f'/proc/{pid}/task/{task}/children') as listed:
                 for child in listed.read().split():
@@ -103,9 +104,9 @@ def _spawned(pid, planner, timeout=20.0):
                             continue
                     with open(f'/proc/{child}/comm', 'rb') as comm:
                         found[comm.read().strip() == PROCESS_NAME.encode()].append(int(child))
-        if len(found[True]) == 1 or time.monotonic() > deadline:
-            break
-        time.sleep(0.05)
+        return len(found[True]) == 1
+
+    wait(named, f'node {pid} to have one planner of goals that has named itself', poll=0.05)
     what = 'planners of goals' if planner else '~/plan helpers'
     assert len(found[planner]) == 1, f'node {pid} has {len(found[planner])} {what}'
     return found[planner][0]

@@ -716,10 +716,10 @@ def test_serialized_chunks_grow_from_the_first_and_every_row_is_right():
         assert nanoseconds(msg.header) == 10**9 + i
 
 
-def _padding(data, string_at):
+def _padding(data, string_at, align=8):
     """Return where the alignment bytes after the CDR string at `string_at` begin and end."""
     end = string_at + 4 + int.from_bytes(data[string_at:string_at + 4], 'little')
-    return end, 4 + -(-(end - 4) // 8) * 8
+    return end, 4 + -(-(end - 4) // align) * align
 
 
 @pytest.mark.parametrize('frame_id', ['', 'a', 'ab', 'abc', 'map', 'world', 'base_link',
@@ -750,11 +750,11 @@ def test_messages_carry_zeros_in_their_alignment_bytes_and_serialize_message_s_v
     theirs = serialize_message(got)
     differ = np.flatnonzero(np.frombuffer(path, np.uint8) != np.frombuffer(theirs, np.uint8))
     # Only alignment bytes may differ (rclpy's, not ours): after each frame_id string.
-    padding = set()
-    end = 12 + 4 + len(frame_id.encode()) + 1
-    padding |= set(range(end, 4 + -(-(end - 4) // 4) * 4))
+    end, count_at = _padding(path, 12, align=4)  # the path's frame_id, then its pose count
+    assert end == 12 + 4 + len(frame_id.encode()) + 1
+    padding = set(range(end, count_at))
     # The poses follow their count, each its frame_id after its stamp.
-    pose = 4 + -(-(end - 4) // 4) * 4 + 4
+    pose = count_at + 4
     for _ in range(4):
         pose_end, boundary = _padding(path, pose + 8)
         padding |= set(range(pose_end, boundary))

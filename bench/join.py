@@ -32,9 +32,19 @@ import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
-# A participant that joins: a bare node of the name argv[1], for argv[2] seconds.
-PARTICIPANT = ('import sys, time, rclpy; rclpy.init(); '
-               'node = rclpy.create_node(sys.argv[1]); time.sleep(float(sys.argv[2]))')
+# A participant that joins: a bare node of the name argv[1], for argv[2] seconds; it then
+# ends as a ROS process should (node destroyed, context shut down), and on SIGUSR1 prints
+# where each of its Python threads is (one statement a line, so the line says which).
+PARTICIPANT = '\n'.join([
+    'import faulthandler, signal, sys, time, rclpy',
+    'faulthandler.register(signal.SIGUSR1, all_threads=True)',
+    'rclpy.init()',
+    'node = rclpy.create_node(sys.argv[1])',
+    'time.sleep(float(sys.argv[2]))',
+    'node.destroy_node()',
+    'rclpy.shutdown()'])
+#: Seconds a joiner may take past its lifetime to end, before it counts as stuck.
+ENDING_S = 20.0
 SHOWN_MS = 20.0
 STALL_MS = 200.0
 
@@ -46,6 +56,29 @@ def environment(profile):
     if profile is not None:
         env[middleware.VARIABLES[0]] = profile
     return env
+
+
+def where(pid, output):
+    """
+    Return where the stuck participant `pid` is: its Python stacks and its threads' waits.
+
+    `output` is the file its stderr goes to; the stacks are asked for with SIGUSR1.
+    """
+    try:
+        os.kill(pid, signal.SIGUSR1)
+    except ProcessLookupError:
+        return 'it has ended'
+    time.sleep(1.0)
+    lines = []
+    for task in sorted(os.listdir(f'/proc/{pid}/task'), key=int):
+        try:
+            with open(f'/proc/{pid}/task/{task}/comm') as name, \
+                    open(f'/proc/{pid}/task/{task}/wchan') as wait:
+                lines.append(f'thread {task} {name.read().strip()}: in {wait.read() or "-"}')
+        except OSError:
+            continue
+    output.seek(0)
+    return '\n'.join([output.read().decode(errors='replace').strip()] + lines)
 
 
 def joins(seconds, every, lifetime, rate=1000.0, node_profile=None,
@@ -76,7 +109,9 @@ def joins(seconds, every, lifetime, rate=1000.0, node_profile=None,
         ``steps_exact`` (every step between received stamps one period),
         ``gaps`` (``(t, gap_ms, since_join_s)`` of each arrival gap >= SHOWN_MS, t from the
         first sample), ``joined``, ``stalled_joins`` (joins followed by a gap >= STALL_MS
-        before the next), ``longest_ms``, ``exit`` (the node's exit status), ``log``.
+        before the next), ``longest_ms``, ``exit`` (the node's exit status), ``log``,
+        ``stuck`` (``(name, where)`` of each joiner that had not ended `ENDING_S` after its
+        lifetime; it is killed then).
 
     """
     from geometry_msgs.msg import PoseStamped
@@ -99,7 +134,7 @@ def joins(seconds, every, lifetime, rate=1000.0, node_profile=None,
         [stream.NODE, '--ros-args', '-p', f'rate:={float(rate)}', '-p', 'mode:=loop'],
         env=environment(node_profile), stderr=subprocess.PIPE, text=True)
     spinner = Spinner(executor)
-    participants, joined = [], []
+    participants, joined, stuck = [], [], []
     try:
         soak.wait_until(start.service_is_ready, 30.0, 'the node')
         future = start.call_async(Trigger.Request())
@@ -112,15 +147,24 @@ def joins(seconds, every, lifetime, rate=1000.0, node_profile=None,
             time.sleep(max(0.0, (first + (0.5 + number * every) * 1e9 - time.monotonic_ns())
                            / 1e9))
             joined.append(time.monotonic_ns())
-            participants.append(subprocess.Popen(
-                [sys.executable, '-c', PARTICIPANT, f'joining_{os.getpid()}_{number}',
-                 str(lifetime)], env=environment(joiner_profile)))
-        for participant in participants:
-            participant.wait(timeout=lifetime + 60)
+            output = tempfile.TemporaryFile()
+            name = f'joining_{os.getpid()}_{number}'
+            participants.append((name, output, subprocess.Popen(
+                [sys.executable, '-c', PARTICIPANT, name, str(lifetime)],
+                env=environment(joiner_profile), stderr=output)))
+        for (name, output, participant), at in zip(participants, joined):
+            try:
+                participant.wait(timeout=max(
+                    0.0, (at - time.monotonic_ns()) / 1e9 + lifetime + ENDING_S))
+            except subprocess.TimeoutExpired:
+                stuck.append((name, where(participant.pid, output)))
+                participant.kill()
         time.sleep(0.5)
     finally:
-        for participant in participants:
+        for _, output, participant in participants:
             participant.kill()
+            participant.wait()
+            output.close()
         process.send_signal(signal.SIGINT)
         status = process.wait(timeout=20)
         spinner.stop()
@@ -145,6 +189,7 @@ def joins(seconds, every, lifetime, rate=1000.0, node_profile=None,
         'stalled_joins': len(stalled), 'longest_ms': float(intervals.max(initial=0.0)),
         'exit': status, 'log': [line for line in process.stderr.read().splitlines()
                                 if 'middleware' in line],
+        'stuck': stuck,
     }
 
 
@@ -194,6 +239,9 @@ def main():
     print(f'  joins                 {found["joined"]}, followed by a stall of '
           f'{STALL_MS:g} ms or more: {found["stalled_joins"]}')
     print(f'  longest arrival gap   {found["longest_ms"]:.1f} ms')
+    for name, place in found['stuck']:
+        print(f'  joiner {name} had not ended {ENDING_S:g} s after its lifetime (killed); '
+              f'it was at:\n    ' + place.replace('\n', '\n    '))
     print(f'  samples received      {found["received"]}, lost {found["lost"]}, stamps exact: '
           f'{"yes" if found["steps_exact"] else "NO"}; node exit {found["exit"]}')
     return 0

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 from orient_traj.ros import middleware
 import pytest
@@ -208,3 +209,8 @@ def test_participants_that_join_do_not_hold_up_the_stream():
     assert found['longest_ms'] < join.STALL_MS, found['gaps']
     assert any(f'middleware: Fast DDS profile {middleware.PROFILE} (' in line
                for line in found['log']), found['log']
+    for name, place in found['stuck']:
+        # A bare rclpy process that does not end is no fault of the stream's (which the
+        # assertions above have checked all along), but where it waits is worth seeing.
+        warnings.warn(f'joiner {name} had not ended {join.ENDING_S:g} s after its lifetime '
+                      f'(killed); it was at:\n{place}')

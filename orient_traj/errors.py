@@ -2,6 +2,8 @@
 import array
 from typing import NoReturn
 
+import numpy as np
+
 #: Longest part of a value from outside (a name, a text) that a message quotes.
 SHOWN = 60
 
@@ -25,6 +27,41 @@ def fail(name: str, rule: str, value: str) -> NoReturn:
 
     """
     raise OrientationError(f'{name}: {rule}: {value}')
+
+
+def real_array(value: object, name: str, rule: str) -> np.ndarray:
+    """
+    Return `value` as a float ndarray, or refuse it in one line if it is not real numbers.
+
+    numpy alone would raise its own error for text, turn None into nan, and drop the
+    imaginary part of complex numbers with only a warning (a rotation silently changed).
+
+    Parameters
+    ----------
+    value : object
+        Numbers, nested as the caller wants (its shape is the caller's to check).
+    name : str
+        The input, as the user knows it.
+    rule : str
+        What the input must be, for the message.
+
+    Raises
+    ------
+    OrientationError
+        ``name: rule: value`` for text, None, complex numbers or a ragged nesting.
+
+    """
+    try:
+        given = np.asarray(value)
+        if given.dtype.kind == 'O':
+            if any(item is None or isinstance(item, (str, bytes, complex))
+                   for item in given.flat):
+                raise TypeError
+        elif given.dtype.kind not in 'biuf':
+            raise TypeError
+        return given.astype(float, copy=False)
+    except (TypeError, ValueError, OverflowError):
+        fail(name, rule, shown(value))
 
 
 def limit_text(limit):

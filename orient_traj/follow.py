@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from orient_traj import spline, summary
-from orient_traj.errors import fail, OrientationError
+from orient_traj.errors import fail, OrientationError, real_array
 from orient_traj.trajectory import (
     _on_grid, _Path, LIMIT_TOLERANCE, LIMITS, MAX_SAMPLES, SEARCH_MARGIN)
 
@@ -30,10 +30,11 @@ CHECK_MARGIN = 1e-4
 
 def _unit(name, value):
     """Return ``value`` as a unit (4,) quaternion, else raise OrientationError."""
-    q = np.asarray(value, dtype=float).reshape(-1)
+    rule = 'must be a unit quaternion x, y, z, w'
+    q = real_array(value, name, rule).reshape(-1)
     norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
     if not (q.shape == (4,) and math.isfinite(norm) and abs(norm - 1) <= 1e-6):
-        fail(name, 'must be a unit quaternion x, y, z, w', repr(value))
+        fail(name, rule, repr(value))
     return q / norm
 
 
@@ -87,8 +88,9 @@ class Replan:
         self.keys = keys_of(orientation, goal)
         self.rate = float(rate)
         self.limits = {name: (limits or {}).get(name) or None for name, _, _ in LIMITS}
-        velocity = np.asarray(velocity, dtype=float)
-        acceleration = np.asarray(acceleration, dtype=float)
+        velocity = real_array(velocity, 'initial_velocity', 'must be three finite numbers')
+        acceleration = real_array(acceleration, 'initial_acceleration',
+                                  'must be three finite numbers')
         # A state on a limit (a cruise at max_velocity) is where the plan may start: the
         # check allows the state's own rates, the search as much beyond its margin.
         self._allowed = dict(self.limits)

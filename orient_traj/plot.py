@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from orient_traj.errors import fail, OrientationError, shown
+from orient_traj.errors import fail, OrientationError, real_array, shown
 from orient_traj.rotations.kinds import from_quaternion
 
 AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')
@@ -103,10 +103,7 @@ def _positions(name, values):
     """Return retarget positions as a finite float array of shape (M,) (None: no marks)."""
     if values is None:
         return None
-    try:
-        a = np.asarray(values, dtype=float)
-    except (TypeError, ValueError):
-        fail(name, 'must be a list of numbers', shown(values))
+    a = real_array(values, name, 'must be a list of numbers')
     if a.ndim != 1:
         fail(name, 'must be a list of numbers', f'shape {a.shape}')
     if not np.isfinite(a).all():
@@ -159,8 +156,8 @@ def _save(fig, path):
 
 def _array(name, value, width):
     """Return ``value`` as a finite float array of shape (N, width) (or (N,) if width is 0)."""
-    a = np.asarray(value, dtype=float)
     shape = (None,) if width == 0 else (None, width)
+    a = real_array(value, name, f'must be an array of real numbers of shape {shape}')
     if a.ndim != len(shape) or (width and a.shape[1] != width) or len(a) < 1:
         fail(name, f'must be an array of shape {shape} with at least one row',
              f'shape {a.shape}')

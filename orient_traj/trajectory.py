@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from orient_traj import interpolate, spline, summary
-from orient_traj.errors import fail, limit_text, shown
+from orient_traj.errors import fail, limit_text, real_array, shown
 from orient_traj.jet import Jet
 from orient_traj.rotations.euler import check_sequence, euler_from_quaternion
 from orient_traj.rotations.kinds import parse_kind, to_quaternion
@@ -56,6 +56,8 @@ QUINTIC_PEAKS = (15 / 8, 10 / math.sqrt(3), 60.0)
 # A path that turns less than this (rad) does not move: its least time is one period.
 NO_TURN = 1e-12
 CSV_COLUMNS = ('t', 'qx', 'qy', 'qz', 'qw', 'wx', 'wy', 'wz', 'speed')
+# The kind of a key given as a quaternion array (parsed once).
+_QUATERNION = parse_kind('quaternion')
 
 
 @dataclass(eq=False)
@@ -237,11 +239,12 @@ def _key(value, name, orthonormalize):
         return value
     if isinstance(value, str):
         return parse_spec(value, name=name, orthonormalize=orthonormalize)
-    if np.shape(value) != (4,):
-        fail(name, 'orientation must be text or one (4,) quaternion x, y, z, w',
-             repr(value) if np.ndim(value) == 0 else f'shape {np.shape(value)}')
-    q = to_quaternion('quaternion', value, name=name)
-    return Orientation(parse_kind('quaternion'), q, q, np.zeros(3), 0.0)
+    rule = 'orientation must be text or one (4,) quaternion x, y, z, w'
+    values = real_array(value, name, rule)
+    if values.shape != (4,):
+        fail(name, rule, repr(value) if values.ndim == 0 else f'shape {values.shape}')
+    q = to_quaternion(_QUATERNION, values, name=name)
+    return Orientation(_QUATERNION, q, q, np.zeros(3), 0.0)
 
 
 def parse_keys(start, goal, waypoints=(), orthonormalize=False):
@@ -409,10 +412,7 @@ def asks_least_time(duration, rate, limits):
 
 def _vector(name, value):
     """Return ``value`` as a finite (3,) float array, else raise OrientationError."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        fail(name, 'must be three numbers x, y, z', shown(value))
+    array = real_array(value, name, 'must be three numbers x, y, z')
     if array.shape != (3,):
         fail(name, 'must be three numbers x, y, z', f'shape {array.shape}')
     if not np.isfinite(array).all() or np.abs(array).max() > MAX_LIMIT:

@@ -5,7 +5,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from orient_traj.errors import fail, limit_text, shown
+from orient_traj.errors import fail, limit_text, real_array, shown
 from orient_traj.rotations.axis_angle import (
     axis_angle_from_quaternion, quaternion_from_axis_angle, quaternion_from_rotation_vector,
     rotation_vector_from_quaternion)
@@ -70,7 +70,7 @@ def parse_kind(text, name='kind'):
 
 
 def _rows(values: npt.ArrayLike, kind: Kind, name: str) -> 'tuple[np.ndarray, bool]':
-    array = np.asarray(values, dtype=float)
+    array = real_array(values, name, 'values must be real numbers')
     single = array.ndim == 1
     values = np.atleast_2d(array)
     if values.ndim != 2 or values.shape[-1] not in kind.counts:

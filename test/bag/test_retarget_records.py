@@ -386,7 +386,8 @@ def test_plot_series_refuses_a_retarget_outside_the_series_before_any_figure(pla
     series = load_series(plain)
     out = tmp_path / 'figs'
     for bad, said in (([series.t[-1] + 0.5], 'must lie within the series times'),
-                      ([math.nan], 'must be finite'), ([[1.0]], 'must be a list of numbers')):
+                      ([math.nan], 'must be finite'), ([[1.0]], 'must be a list of numbers'),
+                      ([1j], 'must be a list of numbers')):
         with pytest.raises(OrientationError) as caught:
             plot.plot_series(series, str(out), retargets=bad)
         assert str(caught.value).startswith('retargets: ') and said in str(caught.value)

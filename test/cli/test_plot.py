@@ -93,6 +93,9 @@ def test_comparison_figures(tmp_path):
 @pytest.mark.parametrize('call, match', [
     (lambda p: plot.sphere_trace(np.zeros((5, 3)), p), r'quaternions: .*shape \(5, 3\)'),
     (lambda p: plot.speed_profile([1.0, np.nan], p), 'speed: must be finite'),
+    # numpy alone would drop the imaginary part with a warning, or raise its own error.
+    (lambda p: plot.speed_profile(np.array([1.0, 1j]), p), 'speed: must be an array of real'),
+    (lambda p: plot.sphere_trace([['a', 'b', 'c', 'd']], p), 'quaternions: must be an array'),
     (lambda p: plot.angular_rates(np.arange(3.0), np.zeros((3, 3)), np.zeros((2, 3)), p),
      'as many rows'),
     (lambda p: plot.compare_traces(['a', 'b'], [np.eye(4)[:1] + 0], [[1.0]], p),

@@ -570,6 +570,9 @@ FINITE_RULE = 'must be finite numbers of at most 1e9 each'
     ([0.0] * 4, f'{VECTOR_RULE}: shape (4,)'), (1.0, f'{VECTOR_RULE}: shape ()'),
     (True, f'{VECTOR_RULE}: shape ()'), ('abc', f"{VECTOR_RULE}: 'abc'"),
     ([1.0, 'x', 0.0], f"{VECTOR_RULE}: [1.0, 'x', 0.0]"),
+    ([None, 0.0, 0.0], f'{VECTOR_RULE}: [None, 0.0, 0.0]'),
+    # numpy alone would drop the imaginary part (a warning): a start silently at rest.
+    (np.array([1j, 0.0, 0.0]), f'{VECTOR_RULE}: array([0.+1.j, 0.+0.j, 0.+0.j])'),
     ([0.0, float('nan'), 0.0], f'{FINITE_RULE}: [0.0, nan, 0.0]'),
     ([float('-inf'), 0.0, 0.0], f'{FINITE_RULE}: [-inf, 0.0, 0.0]'),
     ([2e9, 0.0, 0.0], f'{FINITE_RULE}: [2000000000.0, 0.0, 0.0]'),

@@ -368,6 +368,44 @@ def test_plan_errors_name_the_input(start, goal, kwargs, name):
         plan(start, goal, **kwargs)
 
 
+KEY_RULE = 'orientation must be text or one (4,) quaternion x, y, z, w'
+
+
+@pytest.mark.parametrize('value,shown', [
+    (['a', 'b', 'c', 'd'], "['a', 'b', 'c', 'd']"),
+    ([None, 0.0, 0.0, 1.0], '[None, 0.0, 0.0, 1.0]'),
+    ([[0.0, 0.0], [1.0]], '[[0.0, 0.0], [1.0]]'),
+    (b'abcd', "b'abcd'"),
+    # numpy alone would drop the imaginary part (a warning) and plan to (0, 0, 0, 1).
+    (np.array([0, 0, 1j, 1]), 'array([0.+0.j, 0.+0.j, 0.+1.j, 1.+0.j])'),
+    ([0.0, 0.0, 1j, 1.0], '[0.0, 0.0, 1j, 1.0]'),
+])
+@pytest.mark.parametrize('where', ['start', 'goal', 'waypoints[0]'])
+def test_keys_that_are_not_real_numbers_are_refused_in_one_line(value, shown, where):
+    keys = {'start': IDENTITY, 'goal': R1, 'waypoints': []}
+    keys['waypoints' if where == 'waypoints[0]' else where] = \
+        [value] if where == 'waypoints[0]' else value
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # no ComplexWarning on the way
+        with pytest.raises(ot.OrientationError) as info:
+            plan(keys['start'], keys['goal'], waypoints=keys['waypoints'])
+    assert str(info.value) == f'{where}: {KEY_RULE}: {shown}'
+
+
+@pytest.mark.parametrize('convert', [
+    lambda v: ot.to_quaternion('quaternion', v), lambda v: ot.from_quaternion(v, 'rpy')])
+def test_conversions_refuse_what_is_not_real_numbers(convert):
+    for value in (['a', 'b', 'c', 'd'], np.array([0, 0, 1j, 1]), [[0, 0, 0, 1], [0, 1]]):
+        with warnings.catch_warnings():
+            warnings.simplefilter('error')
+            with pytest.raises(ot.OrientationError, match=r'values must be real numbers: '):
+                convert(value)
+    # Numbers as Python objects of any real kind still are numbers.
+    from fractions import Fraction
+    np.testing.assert_allclose(ot.to_quaternion('quaternion', [Fraction(0), 0, 0, 1.0]),
+                               IDENTITY)
+
+
 def test_orthonormalize_reaches_plan():
     paper = 'matrix(0, 1, 0, {h}, 1, -{h}, -{h}, 0, -{h})'.format(h=repr(float(np.sqrt(0.5))))
     with pytest.raises(ot.OrientationError, match='^goal: matrix is not a rotation'):

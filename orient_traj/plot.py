@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from orient_traj.errors import fail, OrientationError, real_array, shown
+from orient_traj.errors import fail, OrientationError, real_array
 from orient_traj.rotations.kinds import from_quaternion
 
 AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')

@@ -4,6 +4,9 @@ Speed of the core against its peers (scipy, numpy-quaternion), printed as ratios
 Run: ./run bench core   (each figure is the best of several repeats, same process)
 """
 import os
+import resource
+import subprocess
+import sys
 import time
 import warnings
 
@@ -82,6 +85,7 @@ def main():
     # ω/α/jerk limits, at 1 kHz; the p99 of one call over random states and goals.
     print(moving_start(rng))
     print(replan_primitive(rng))
+    print(fresh_moving_start())
 
     angles = rng.uniform(-np.pi, np.pi, (n, 3))
     angles[:, 1] = rng.uniform(0, np.pi, n)
@@ -123,6 +127,44 @@ def moving_start(rng, calls=400):
     return (f'{"plan spline from a moving start, least time, 1 kHz":<44} p50 {p50:.2f} ms  '
             f'p99 {p99:.2f} ms  max {top:.2f} ms over {calls} calls '
             f'({int(np.median(samples))} samples median) (target p99 <= 2 ms) {verdict}')
+
+
+def _fresh_run(calls):
+    """In a fresh process: time `calls` moving-start plans; print mean ms and faults a call."""
+    goals, omega, alpha = moving_cases(np.random.default_rng(2026), calls)
+    start = np.array([0.0, 0.0, 0.0, 1.0])
+    ot.plan(start, goals[0], method='spline', duration=None, rate=1000.0,
+            initial_velocity=omega[0], initial_acceleration=alpha[0], **ARM)
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    begin = time.perf_counter()
+    for goal, w0, a0 in zip(goals, omega, alpha):
+        ot.plan(start, goal, method='spline', duration=None, rate=1000.0,
+                initial_velocity=w0, initial_acceleration=a0, **ARM)
+    took = (time.perf_counter() - begin) / calls
+    faults = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / calls
+    print(f'{took * 1e3:.2f} {faults:.1f}')
+
+
+def fresh_moving_start(calls=400):
+    """
+    Time the moving start in a fresh process, glibc's heap as it comes and kept.
+
+    Nothing larger planned first: glibc gives the top of its heap back after each plan, and
+    the next faults it in again (README, A moving start).
+    """
+    lines = []
+    for label, extra in (('as it comes', {}), ('MALLOC_TOP_PAD_=4194304', {
+            'MALLOC_TOP_PAD_': '4194304'})):
+        env = {name: value for name, value in os.environ.items()
+               if not name.startswith('MALLOC_') and name != 'GLIBC_TUNABLES'}
+        env.update(extra)
+        code = f'from bench import core; core._fresh_run({int(calls)})'
+        out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                             text=True, check=True,
+                             cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        took, faults = out.stdout.split()[-2:]
+        lines.append(f'  {label:<42} {took} ms a plan, {faults} page faults a plan')
+    return '\n'.join(['moving start in a fresh process, glibc heap:'] + lines)
 
 
 def replan_primitive(rng, calls=400, repeat=3):

@@ -52,7 +52,8 @@ def _csv_table(rows):
 
 
 def _case_text(start, goal, trajectories, plan_kwargs):
-    via = plan_kwargs.get('waypoints') or ()
+    via = plan_kwargs.get('waypoints')
+    via = () if via is None else via
     parts = [f'start {start}'] + [f'via {w}' for w in via] + [f'goal {goal}']
     first = trajectories[0]
     if all(len(tr) == len(first) for tr in trajectories):

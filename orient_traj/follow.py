@@ -11,9 +11,10 @@ import math
 import numpy as np
 
 from orient_traj import spline, summary
-from orient_traj.errors import fail, OrientationError, real_array
+from orient_traj.errors import brief, fail, OrientationError, real_array
 from orient_traj.trajectory import (
-    _on_grid, _Path, LIMIT_TOLERANCE, LIMITS, MAX_SAMPLES, SEARCH_MARGIN)
+    _on_grid, _Path, _positive, LIMIT_TOLERANCE, LIMITS, MAX_DURATION, MAX_LIMIT, MAX_RATE,
+    MAX_SAMPLES, MIN_DURATION, MIN_RATE, SEARCH_MARGIN)
 
 # A goal the limits cannot reach in this long (s) is refused.
 MAX_FOLLOW_S = 86_400.0
@@ -34,7 +35,7 @@ def _unit(name, value):
     q = real_array(value, name, rule).reshape(-1)
     norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
     if not (q.shape == (4,) and math.isfinite(norm) and abs(norm - 1) <= 1e-6):
-        fail(name, rule, repr(value))
+        fail(name, rule, brief(value))
     return q / norm
 
 
@@ -86,8 +87,12 @@ class Replan:
     def __init__(self, orientation, velocity, acceleration, goal, rate, *, duration=None,
                  limits=None):
         self.keys = keys_of(orientation, goal)
-        self.rate = float(rate)
-        self.limits = {name: (limits or {}).get(name) or None for name, _, _ in LIMITS}
+        self.rate = _positive('rate', rate, MIN_RATE, MAX_RATE, 'Hz')
+        # 0 or None: not set (as the node's parameters write it).
+        self.limits = {name: None if not (limits or {}).get(name) else _positive(
+            name, limits[name], high=MAX_LIMIT, unit=unit) for name, unit, _ in LIMITS}
+        if duration is not None:
+            duration = _positive('duration', duration, MIN_DURATION, MAX_DURATION, 's')
         velocity = real_array(velocity, 'initial_velocity', 'must be three finite numbers')
         acceleration = real_array(acceleration, 'initial_acceleration',
                                   'must be three finite numbers')

@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from orient_traj.errors import fail, OrientationError, real_array
+from orient_traj.errors import brief, fail, OrientationError, real_array
 from orient_traj.rotations.kinds import from_quaternion
 
 AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')
@@ -24,6 +24,8 @@ V_LABEL = 'V (chord between unit quaternions)'
 DPI = 100
 # A title longer than this is cut (laying out a long one takes minutes).
 MAX_TITLE = 1000
+# The most instants moving_frame draws (each a 3-D panel of its own).
+MAX_INSTANTS = 24
 #: What ``plot_series`` writes, in this order.
 PLOT_FILES = ('sphere.png', 'speed.png', 'rates.png', 'frames.png')
 #: The legend entry of the lines that mark where a run was retargeted to a new plan.
@@ -148,6 +150,8 @@ def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed,
 
 
 def _save(fig, path):
+    if not isinstance(path, (str, os.PathLike)):
+        fail('path', 'must be the name of a PNG file to write', brief(path))
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     fig.savefig(path, format='png')
@@ -362,7 +366,8 @@ def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
     path : str
         The PNG file to write.
     instants : int, keyword-only
-        How many evenly spaced samples to draw, the first and the last included.
+        How many evenly spaced samples to draw, the first and the last included: 1 to
+        ``MAX_INSTANTS`` (24).
     title : str, keyword-only
         The figure's title.
 
@@ -377,6 +382,9 @@ def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
     if len(t) != tips.shape[1]:
         fail('moving_frame', 't and quaternions must have as many rows',
              f'{len(t)} and {tips.shape[1]}')
+    if isinstance(instants, bool) or not isinstance(instants, (int, np.integer)) or \
+            not 1 <= instants <= MAX_INSTANTS:
+        fail('instants', f'must be a whole number from 1 to {MAX_INSTANTS}', brief(instants))
     count = min(int(instants), len(t))
     picks = np.unique(np.round(np.linspace(0, len(t) - 1, max(count, 1))).astype(int))
     fig = _figure(3.2 * len(picks), 3.9)
@@ -496,6 +504,9 @@ def compare_rates(names, times, angular_velocities, path, *, angular_acceleratio
         for j, name in enumerate(names):
             t = _array(f'times[{j}]', times[j], 0)
             a = _array(f'{symbol}[{j}]', values[j], 3)
+            if len(a) != len(t):
+                fail(f'{symbol}[{j}]', f'must have as many rows as times[{j}]',
+                     f'{len(a)} and {len(t)}')
             ax.plot(t, np.linalg.norm(a, axis=1), color=SERIES_COLORS[j % len(SERIES_COLORS)],
                     linestyle=SERIES_STYLES[j % len(SERIES_STYLES)], linewidth=1.8,
                     label=_wrap(name, 3))

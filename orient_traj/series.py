@@ -17,7 +17,7 @@ from mcap.exceptions import McapError
 import numpy as np
 from orient_traj.bag.decode import ORIENTATION_TYPE, stamped_values, TWIST_TYPE, Undecodable
 from orient_traj.bag.reader import BagReader, MAGIC
-from orient_traj.errors import OrientationError, printable
+from orient_traj.errors import brief, fail, OrientationError, printable
 from orient_traj.rotations.kinds import QUATERNION_NORM_LIMIT
 from orient_traj.rotations.quaternion import (
     quaternion_conjugate, quaternion_multiply, sign_continuous)
@@ -348,7 +348,7 @@ def load_series(source):
 
     Parameters
     ----------
-    source : str
+    source : str or os.PathLike
         The path.
 
     Returns
@@ -367,6 +367,11 @@ def load_series(source):
         number longer than ``MAX_NUMBER_CHARS``, a bag of more than ``MAX_PLOT_SAMPLES``.
 
     """
+    if isinstance(source, os.PathLike):
+        source = os.fspath(source)
+    if not isinstance(source, str) or '\0' in source:
+        fail('source', 'must be the path of a plan file, a bag directory or an .mcap file',
+             brief(source))
     try:
         # Non-blocking: a FIFO opens at once instead of waiting for a writer, and is refused.
         fd = os.open(source, os.O_RDONLY | os.O_NONBLOCK | getattr(os, 'O_CLOEXEC', 0))

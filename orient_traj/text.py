@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import numpy.typing as npt
 
-from orient_traj.errors import fail, OrientationError
+from orient_traj.errors import brief, fail, ONE_LINE, OrientationError, real_array
 from orient_traj.rotations.kinds import (
     _matrices_to_quaternion, from_quaternion, Kind, parse_kind, to_quaternion)
 from orient_traj.rotations.matrix import ORTHONORMAL_LIMIT
@@ -158,7 +158,7 @@ def parse_spec(text, *, name='orientation', orthonormalize=False):
         fail(name, f'{kind.name} takes {want} values', f'got {values.size}')
     if not np.all(np.isfinite(values)):
         fail(name, 'values must be finite numbers',
-             np.array2string(values, separator=', '))
+             np.array2string(values, separator=', ', max_line_width=ONE_LINE))
     position, moved = np.zeros(3), 0.0
     if kind.base == 'matrix':
         q, trans, moved_all = _matrices_to_quaternion(values[None], name, True, orthonormalize)
@@ -241,13 +241,14 @@ def format_orientation(q: npt.ArrayLike, kind: str = 'quaternion', *,
 
     """
     spec = parse_kind(kind)
-    q = np.asarray(q, dtype=float)
+    q = real_array(q, 'quaternion', 'format takes one (4,) quaternion of real numbers')
     if q.shape != (4,):
         raise OrientationError(f'quaternion: format takes one (4,) quaternion: got shape '
                                f'{q.shape}')
     values = from_quaternion(q, spec)
-    if precision is not None and (not isinstance(precision, int) or precision < 0):
-        fail('precision', 'must be a whole number >= 0', repr(precision))
+    if precision is not None and (isinstance(precision, bool) or not isinstance(
+            precision, (int, np.integer)) or precision < 0):
+        fail('precision', 'must be a whole number >= 0', brief(precision))
     return f'{spec.name}({", ".join(_number(v, precision) for v in values)})'
 
 

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from orient_traj.errors import fail, shown
+from orient_traj.errors import brief, fail
 
 PROFILES = ('linear', 'cubic', 'quintic', 'trapezoidal', 'scurve')
 # The profiles whose shape does not depend on the duration: s(t) = f(t/T).
@@ -18,8 +18,8 @@ MIN_ACCEL_SHARE = 1e-12
 
 def check_profile(profile):
     """Return ``profile`` if it is known, else raise OrientationError."""
-    if profile not in PROFILES:
-        fail('profile', 'must be one of ' + ', '.join(PROFILES), shown(profile))
+    if not isinstance(profile, str) or profile not in PROFILES:
+        fail('profile', 'must be one of ' + ', '.join(PROFILES), brief(profile))
     return profile
 
 

@@ -1,4 +1,5 @@
 """Planning: from start, waypoints and goal to a sampled :class:`Trajectory` with ω, α, j, V."""
+from collections.abc import Mapping, Set as AbstractSet
 from dataclasses import dataclass, field
 import io
 import json
@@ -9,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from orient_traj import interpolate, spline, summary
-from orient_traj.errors import fail, limit_text, real_array, shown
+from orient_traj.errors import brief, fail, limit_text, real_array, shown
 from orient_traj.jet import Jet
 from orient_traj.rotations.euler import check_sequence, euler_from_quaternion
 from orient_traj.rotations.kinds import parse_kind, to_quaternion
@@ -170,22 +171,26 @@ def _list(array):
 
 def check_method(method):
     """Return ``method`` if it is known, else raise OrientationError."""
-    if method not in METHODS:
-        fail('method', 'must be one of ' + ', '.join(METHODS), shown(method))
+    if not isinstance(method, str) or method not in METHODS:
+        fail('method', 'must be one of ' + ', '.join(METHODS), brief(method))
     return method
 
 
 def _positive(name, value, low=0.0, high=None, unit=''):
     """Return ``value`` as a float if it is a finite number > 0 within [low, high]."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-            or not np.isfinite(value) or value <= 0:
-        fail(name, 'must be a finite number > 0', repr(value))
-    value = float(value)
-    if value < low or (high is not None and value > high):
+    number = math.nan
+    if not isinstance(value, bool) and isinstance(value, (int, float, np.floating, np.integer)):
+        try:
+            number = float(value)
+        except OverflowError:
+            pass  # an int beyond any float
+    if not (math.isfinite(number) and number > 0):
+        fail(name, 'must be a finite number > 0', brief(value))
+    if number < low or (high is not None and number > high):
         bounds = (f'from {limit_text(low)} to {limit_text(high)}' if low else
                   f'at most {limit_text(high)}')
-        fail(name, f'must be {bounds} {unit}'.rstrip(), repr(value))
-    return value
+        fail(name, f'must be {bounds} {unit}'.rstrip(), repr(number))
+    return number
 
 
 def _duration(value):
@@ -242,15 +247,18 @@ def _key(value, name, orthonormalize):
     rule = 'orientation must be text or one (4,) quaternion x, y, z, w'
     values = real_array(value, name, rule)
     if values.shape != (4,):
-        fail(name, rule, repr(value) if values.ndim == 0 else f'shape {values.shape}')
+        fail(name, rule, shown(value) if values.ndim == 0 else f'shape {values.shape}')
     q = to_quaternion(_QUATERNION, values, name=name)
     return Orientation(_QUATERNION, q, q, np.zeros(3), 0.0)
 
 
 def parse_keys(start, goal, waypoints=(), orthonormalize=False):
     """Parse start, waypoints and goal into :class:`~orient_traj.text.Orientation` keys."""
-    if isinstance(waypoints, (str, bytes)) or not hasattr(waypoints, '__len__'):
-        fail('waypoints', 'must be a list of orientations', repr(waypoints))
+    # A set or a mapping has no order of its own: its waypoints would come in any.
+    listed = hasattr(waypoints, '__len__') and not isinstance(
+        waypoints, (str, bytes, bytearray, Mapping, AbstractSet))
+    if not listed or (isinstance(waypoints, np.ndarray) and waypoints.ndim == 0):
+        fail('waypoints', 'must be a list of orientations', brief(waypoints))
     if len(waypoints) > MAX_WAYPOINTS:
         fail('waypoints', f'at most {MAX_WAYPOINTS} waypoints', f'got {len(waypoints)}')
     keys = [_key(start, 'start', orthonormalize)]
@@ -260,8 +268,10 @@ def parse_keys(start, goal, waypoints=(), orthonormalize=False):
 
 
 def _euler_sequence(keys, euler_seq):
+    if euler_seq is not None and not isinstance(euler_seq, str):
+        fail('euler_seq', 'must be a sequence name such as ZXZ or xyz', brief(euler_seq))
     if euler_seq:
-        if isinstance(euler_seq, str) and euler_seq.lower() == 'rpy':
+        if euler_seq.lower() == 'rpy':
             return 'xyz'
         return check_sequence(parse_kind(f'euler_{euler_seq}', name='euler_seq').seq,
                               'euler_seq')
@@ -338,7 +348,9 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     """
     check_method(method)
     check_profile(profile)
-    if euler_seq:
+    if not isinstance(orthonormalize, (bool, np.bool_)):
+        fail('orthonormalize', 'must be True or False', brief(orthonormalize))
+    if euler_seq is not None:
         # Checked whatever the method, so that a mistyped sequence is never silently unused.
         _euler_sequence((), euler_seq)
     limits = {name: None if value is None else _positive(name, value, high=MAX_LIMIT, unit=unit)

@@ -5,7 +5,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from orient_traj.errors import fail, limit_text, real_array, shown
+from orient_traj.errors import fail, limit_text, ONE_LINE, real_array, shown
 from orient_traj.rotations.axis_angle import (
     axis_angle_from_quaternion, quaternion_from_axis_angle, quaternion_from_rotation_vector,
     rotation_vector_from_quaternion)
@@ -70,7 +70,7 @@ def parse_kind(text, name='kind'):
 
 
 def _rows(values: npt.ArrayLike, kind: Kind, name: str) -> 'tuple[np.ndarray, bool]':
-    array = real_array(values, name, 'values must be real numbers')
+    array = real_array(values, name, 'values must be real numbers', rows=True)
     single = array.ndim == 1
     values = np.atleast_2d(array)
     if values.ndim != 2 or values.shape[-1] not in kind.counts:
@@ -80,7 +80,7 @@ def _rows(values: npt.ArrayLike, kind: Kind, name: str) -> 'tuple[np.ndarray, bo
     if np.any(bad):
         i = int(np.argmax(bad))
         fail(_row_name(name, i, single), 'values must be finite numbers',
-             np.array2string(values[i], separator=', '))
+             np.array2string(values[i], separator=', ', max_line_width=ONE_LINE))
     return values, single
 
 
@@ -153,7 +153,7 @@ def to_quaternion(kind: 'str | Kind', values: npt.ArrayLike, *, name: str = 'val
     array([0.      , 0.      , 0.707107, 0.707107])
 
     """
-    spec = parse_kind(kind, name=name) if isinstance(kind, str) else kind
+    spec = kind if isinstance(kind, Kind) else parse_kind(kind, name=name)
     rows, single = _rows(values, spec, name)
     scale = np.pi / 180 if spec.degrees else 1.0
     if spec.base == 'quaternion':
@@ -193,7 +193,7 @@ def _matrices_to_quaternion(values, name, single, orthonormalize):
             i = int(np.argmax(bad))
             fail(_row_name(name, i, single),
                  f'4×4 matrix last row must be 0 0 0 1 (within {limit_text(HOMOGENEOUS_LIMIT)})',
-                 np.array2string(h[i, 3], separator=' '))
+                 np.array2string(h[i, 3], separator=' ', max_line_width=ONE_LINE))
         rot, trans = h[:, :3, :3], h[:, :3, 3]
     else:
         rot, trans = values.reshape(n, 3, 3), np.zeros((n, 3))
@@ -230,7 +230,7 @@ def from_quaternion(quats: npt.ArrayLike, kind: 'str | Kind') -> np.ndarray:
     array([ 0.,  0., 90.])
 
     """
-    spec = parse_kind(kind) if isinstance(kind, str) else kind
+    spec = kind if isinstance(kind, Kind) else parse_kind(kind)
     q, single = _rows(quats, parse_kind('quaternion'), 'quaternion')
     q = _check_quaternions(q, 'quaternion', single)
     scale = 180 / np.pi if spec.degrees else 1.0

@@ -1,7 +1,7 @@
 """Rotation matrices: to and from quaternions, checks, and projection onto SO(3)."""
 import numpy as np
 
-from orient_traj.errors import fail, limit_text
+from orient_traj.errors import fail, limit_text, ONE_LINE
 
 ORTHONORMAL_LIMIT = 1e-3
 
@@ -96,7 +96,8 @@ def check_matrix(m, name='matrix', orthonormalize=False):
     """
     m = np.asarray(m, dtype=float)
     if not np.all(np.isfinite(m)):
-        fail(name, 'matrix values must be finite', np.array2string(m.ravel(), separator=', '))
+        fail(name, 'matrix values must be finite',
+             np.array2string(m.ravel(), separator=', ', max_line_width=ONE_LINE))
     det = float(np.linalg.det(m))
     if det <= 0:
         fail(name, 'matrix is not a rotation: det(R) must be > 0', f'det(R) = {det:.3g}')

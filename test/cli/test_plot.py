@@ -96,6 +96,13 @@ def test_comparison_figures(tmp_path):
     # numpy alone would drop the imaginary part with a warning, or raise its own error.
     (lambda p: plot.speed_profile(np.array([1.0, 1j]), p), 'speed: must be an array of real'),
     (lambda p: plot.sphere_trace([['a', 'b', 'c', 'd']], p), 'quaternions: must be an array'),
+    (lambda p: plot.moving_frame([0.0, 1.0], [[0, 0, 0, 1.0]] * 2, p, instants=None),
+     'instants: must be a whole number from 1 to 24: None'),
+    (lambda p: plot.moving_frame([0.0, 1.0], [[0, 0, 0, 1.0]] * 2, p, instants=2.9),
+     'instants: must be a whole number'),
+    (lambda p: plot.compare_rates(['a'], [np.arange(4.0)], [np.zeros((3, 3))], p),
+     r'ω\[0\]: must have as many rows as times\[0\]: 3 and 4'),
+    (lambda p: plot.speed_profile([1.0, 2.0], None) and p, 'path: must be the name of a PNG'),
     (lambda p: plot.angular_rates(np.arange(3.0), np.zeros((3, 3)), np.zeros((2, 3)), p),
      'as many rows'),
     (lambda p: plot.compare_traces(['a', 'b'], [np.eye(4)[:1] + 0], [[1.0]], p),
@@ -158,3 +165,15 @@ def test_without_matplotlib_the_figure_commands_say_what_to_install(tmp_path):
                        'matplotlib (or apt install python3-matplotlib)\n'), err
     assert not imported
     assert sorted(os.listdir(tmp_path)) == ['p.csv']
+
+
+def test_load_series_takes_a_path_object_and_refuses_what_is_no_path(tmp_path):
+    from orient_traj.series import load_series
+    plan_file = tmp_path / 'p.csv'
+    plan_file.write_text(ot.plan('rpy(0, 0, 0)', 'rpy(0, 0, 1)', samples=5).to_csv())
+    assert len(load_series(plan_file).t) == 5
+    for value in (str(plan_file).encode(), None, 5, 'a\0b'):
+        with pytest.raises(ot.OrientationError) as caught:
+            load_series(value)
+        assert str(caught.value).startswith('source: must be the path of a plan file, '), \
+            str(caught.value)

@@ -100,6 +100,17 @@ def test_compare_case_writes_figures_and_tables(compared):
     assert [line.split()[1] for line in lines if line.startswith('planned')] == list(ot.METHODS)
 
 
+def test_compare_case_takes_waypoints_as_an_array(tmp_path):
+    # Rows of quaternions, as the Python API takes them everywhere (an array has no truth
+    # value for `or`).
+    via = np.array([[0.0, 0.0, 0.6, 0.8], [0.0, 0.6, 0.0, 0.8]])
+    result = compare.compare_case([0.0, 0.0, 0.0, 1.0],
+                                  TABLE1_GOAL, str(tmp_path), samples=20, waypoints=via)
+    with open(tmp_path / 'metrics.md') as text:
+        assert text.read().count('via ') == 2
+    assert all(len(t.keys) == 4 for t in result['trajectories'].values())
+
+
 def test_metrics_table_against_recomputed_truth(compared):
     out, result, _ = compared
     with open(out / 'metrics.csv', newline='') as stream:

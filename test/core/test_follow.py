@@ -178,6 +178,21 @@ def test_bad_inputs_are_one_line_naming_the_input(change, named):
     assert '\n' not in text and len(text.split(': ')) >= 3, text
 
 
+@pytest.mark.parametrize('kwargs, named', [
+    ({'rate': 50j}, 'rate: must be a finite number > 0: 50j'),
+    ({'rate': 0}, 'rate: must be a finite number > 0: 0'),
+    ({'rate': '50'}, "rate: must be a finite number > 0: '50'"),
+    ({'duration': float('nan')}, 'duration: must be a finite number > 0: nan'),
+    ({'limits': {'max_velocity': '3'}}, "max_velocity: must be a finite number > 0: '3'"),
+])
+def test_bad_rates_durations_and_limits_are_refused_in_one_line(kwargs, named):
+    args = {'rate': 200.0, 'limits': limits_of(LIMIT_SETS[0]), **kwargs}
+    with pytest.raises(ot.OrientationError) as caught:
+        Replan(GOOD['orientation'], GOOD['velocity'], GOOD['acceleration'], GOOD['goal'],
+               args.pop('rate'), **args)
+    assert str(caught.value) == named
+
+
 def test_without_a_duration_or_a_limit_it_is_refused():
     """A moving start needs a length: a duration or a limit."""
     with pytest.raises(ot.OrientationError, match='^duration: .*: neither is set$'):

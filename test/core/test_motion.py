@@ -568,7 +568,7 @@ FINITE_RULE = 'must be finite numbers of at most 1e9 each'
     ([1.0, 0.0], f'{VECTOR_RULE}: shape (2,)'),
     ([[1.0, 0.0, 0.0]], f'{VECTOR_RULE}: shape (1, 3)'),
     ([0.0] * 4, f'{VECTOR_RULE}: shape (4,)'), (1.0, f'{VECTOR_RULE}: shape ()'),
-    (True, f'{VECTOR_RULE}: shape ()'), ('abc', f"{VECTOR_RULE}: 'abc'"),
+    (True, f'{VECTOR_RULE}: True'), ('abc', f"{VECTOR_RULE}: 'abc'"),
     ([1.0, 'x', 0.0], f"{VECTOR_RULE}: [1.0, 'x', 0.0]"),
     ([None, 0.0, 0.0], f'{VECTOR_RULE}: [None, 0.0, 0.0]'),
     # numpy alone would drop the imaginary part (a warning): a start silently at rest.

@@ -406,6 +406,114 @@ def test_conversions_refuse_what_is_not_real_numbers(convert):
                                IDENTITY)
 
 
+class _Refuses:
+    def __array__(self, *args, **kwargs):
+        raise RuntimeError('no array here')
+
+
+def _nested(depth):
+    value = [0.0]
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+@pytest.mark.parametrize('value,shown', [
+    # Written out, the array's repr would run over two lines.
+    (np.array([[0, 0, 1j, 1], [0, 0, 0, 1]]), 'complex128 array of shape (2, 4)'),
+    ([0.0, 0.0, np.complex64(1j), 1.0], '[0.0, 0.0, np.complex64(1j), 1.0]'),
+    (_nested(5000), 'a list'),
+    (bytearray(b'\0\0\1\0'), "bytearray(b'\\x00\\x00\\x01\\x00')"),
+    ([False, False, True, False], '[False, False, True, False]'),
+    (np.ma.masked_array([0.0, 0.0, 1.0, 0.0], mask=[0, 0, 1, 0]), None),
+    (_Refuses(), None),
+])
+def test_keys_numpy_would_misread_are_refused_in_one_line(value, shown):
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(ot.OrientationError) as info:
+            plan(IDENTITY, value)
+    text = str(info.value)
+    assert text.startswith(f'goal: {KEY_RULE}: ') and '\n' not in text, text
+    if shown is not None:
+        assert text == f'goal: {KEY_RULE}: {shown}'
+
+
+def test_a_masked_array_without_masked_entries_is_its_data():
+    goal = np.ma.masked_array([0.0, 0.0, 1.0, 0.0], mask=[0, 0, 0, 0])
+    np.testing.assert_array_equal(plan(IDENTITY, goal).keys[-1], [0.0, 0.0, 1.0, 0.0])
+
+
+def test_a_batch_names_its_first_row_that_is_not_numbers():
+    rows = [[0.0, 0.0, 0.0, 1.0]] * 1000
+    with pytest.raises(ot.OrientationError) as info:
+        ot.to_quaternion('quaternion', rows[:700] + [[0.0, 0.0, None, 1.0]] + rows[701:])
+    assert str(info.value) == 'values[700]: values must be real numbers: [0.0, 0.0, None, 1.0]'
+    with pytest.raises(ot.OrientationError) as info:
+        ot.from_quaternion(np.array(rows[:3] + [[0, 0, 1j, 1]], dtype=complex), 'rpy')
+    assert str(info.value).startswith('quaternion[3]: values must be real numbers: array([0')
+
+
+@pytest.mark.parametrize('name', ['duration', 'rate', 'max_velocity'])
+@pytest.mark.parametrize('value', [10 ** 400, 2 ** 1024])
+def test_ints_beyond_any_float_are_refused_in_one_line(name, value):
+    kwargs = {'duration': 1.0, name: value}
+    if name == 'rate':
+        kwargs = {'duration': None, 'max_velocity': 1.0, 'rate': value}
+    with pytest.raises(ot.OrientationError) as info:
+        plan(IDENTITY, R1, **kwargs)
+    assert str(info.value).startswith(f'{name}: must be a finite number > 0: ') and \
+        str(info.value).endswith(' characters)'), str(info.value)
+
+
+@pytest.mark.parametrize('waypoints', [{'rpy(0, 0, 2)', 'rpy(0, 0, -2)'},
+                                       {'rpy(0, 0, 2)': 1}, np.array(5), 7, b'rpy'])
+def test_waypoints_without_an_order_or_length_are_refused(waypoints):
+    with pytest.raises(ot.OrientationError, match='^waypoints: must be a list of orientations: '):
+        plan(IDENTITY, R1, waypoints=waypoints)
+
+
+def test_waypoints_as_an_array_or_a_mixed_list_are_planned():
+    rows = np.array([[0.0, 0.0, 0.2, 0.98], [0.0, 0.0, 0.4, 0.9165]])
+    rows /= np.linalg.norm(rows, axis=1)[:, None]
+    by_array = plan(IDENTITY, R1, waypoints=rows, samples=9)
+    by_list = plan(IDENTITY, R1, waypoints=[rows[0], 'quaternion(0, 0, 0.4, 0.9165)'],
+                   samples=9)
+    np.testing.assert_allclose(by_array.keys, by_list.keys, atol=1e-15)
+
+
+@pytest.mark.parametrize('kwargs,name', [
+    ({'method': np.array(['slerp', 'lerp'])}, 'method'),
+    ({'profile': np.array(['linear'])}, 'profile'),
+    ({'method': 'lin_euler', 'euler_seq': np.array(['x', 'y'])}, 'euler_seq'),
+    ({'euler_seq': 0}, 'euler_seq'),
+    ({'orthonormalize': 'no'}, 'orthonormalize'),
+    ({'orthonormalize': np.array([0, 1])}, 'orthonormalize'),
+])
+def test_options_of_the_wrong_type_are_refused_in_one_line(kwargs, name):
+    with pytest.raises(ot.OrientationError) as info:
+        plan(IDENTITY, R1, **kwargs)
+    assert str(info.value).startswith(f'{name}: ') and '\n' not in str(info.value)
+
+
+@pytest.mark.parametrize('call', [lambda: ot.to_quaternion(5, IDENTITY),
+                                  lambda: ot.from_quaternion(IDENTITY, None)])
+def test_a_kind_that_is_no_text_is_refused(call):
+    with pytest.raises(ot.OrientationError, match='kind must be a string'):
+        call()
+
+
+@pytest.mark.parametrize('value', [np.array([0, 0, 0.6j, 0.8]), [0, 0, 0.6j, 0.8],
+                                   ['a', 'b', 'c', 'd'], [None, 0, 0, 1]])
+def test_format_orientation_refuses_what_is_not_real_numbers(value):
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(ot.OrientationError, match='^quaternion: format takes one '):
+            ot.format_orientation(value, 'rpy')
+    assert ot.format_orientation([0, 0, 0.6, 0.8], 'rpy', precision=np.int64(3)) == \
+        'rpy(0, 0, 1.287)'
+
+
 def test_orthonormalize_reaches_plan():
     paper = 'matrix(0, 1, 0, {h}, 1, -{h}, -{h}, 0, -{h})'.format(h=repr(float(np.sqrt(0.5))))
     with pytest.raises(ot.OrientationError, match='^goal: matrix is not a rotation'):

@@ -81,21 +81,26 @@ def _real(value):
     if isinstance(value, (str, bytes, bytearray, memoryview)) or (
             np.ma.isMaskedArray(value) and np.ma.getmaskarray(value).any()):
         return None, None
-    given = None
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter('error', _COMPLEX_WARNING)
-            given = np.asarray(value)
-            kind = given.dtype.kind
-            if kind in 'iuf':
-                return given.astype(float, copy=False), given
-            if kind == 'O' and not any(map(_not_number, given.flat)):
-                return given.astype(float), given
+        given = np.asarray(value)
     except MemoryError:
         raise
     except Exception:  # noqa: B902 - whatever the value's own code raises, it is no number
-        pass
-    return None, given
+        return None, None
+    kind = given.dtype.kind
+    if kind in 'iuf':
+        return given.astype(float, copy=False), given
+    if kind != 'O' or any(map(_not_number, given.flat)):
+        return None, given
+    try:
+        # Objects: float() of each, which for a complex one only warns.
+        with warnings.catch_warnings():
+            warnings.simplefilter('error', _COMPLEX_WARNING)
+            return given.astype(float), given
+    except MemoryError:
+        raise
+    except Exception:  # noqa: B902 - whatever the value's own code raises, it is no number
+        return None, given
 
 
 def _not_number(item):

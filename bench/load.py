@@ -206,7 +206,8 @@ def latency(calls, window_ns, expected):
     -------
     dict
         ``calls`` (in the window), ``per_s`` (calls per second), ``p50_ms``, ``p99_ms``,
-        ``max_ms``, ``bad`` (timeouts or answers without `expected` poses).
+        ``max_ms``, ``bad`` (answers without `expected` poses), ``unanswered`` (calls
+        with no answer in 20 s).
 
     """
     first, last = window_ns
@@ -218,7 +219,8 @@ def latency(calls, window_ns, expected):
         'p50_ms': float(np.percentile(lat, 50)) if len(lat) else float('nan'),
         'p99_ms': float(np.percentile(lat, 99)) if len(lat) else float('nan'),
         'max_ms': float(lat.max()) if len(lat) else float('nan'),
-        'bad': sum(1 for _, poses in inside if poses != expected),
+        'bad': sum(1 for _, poses in inside if poses not in (expected, -1)),
+        'unanswered': sum(1 for _, poses in inside if poses == -1),
     }
 
 
@@ -358,7 +360,7 @@ def main():
         plan = busy['plan']
         print(f'    ~/plan under load: {plan["calls"]} calls ({plan["per_s"]:.1f}/s), p50 '
               f'{plan["p50_ms"]:.1f} ms, p99 {plan["p99_ms"]:.1f} ms, max {plan["max_ms"]:.1f}'
-              f' ms, bad answers {plan["bad"]}')
+              f' ms, bad answers {plan["bad"]}, unanswered {plan["unanswered"]}')
         print(f'    p99 interval loaded/unloaded {busy["p99_ms"] / plain["p99_ms"]:.3f}   '
               f'(target <= 1.10)')
         for line in busy['log']:

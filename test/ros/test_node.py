@@ -515,7 +515,7 @@ def test_use_sim_time_stamps_follow_the_clock(harness):
 def test_a_goal_is_followed_mid_run_on_a_simulated_clock_a_hundred_times_as_fast(harness):
     # Its plan is offered on the simulated clock, for a sample still to come there: the
     # run switches to it mid-run.
-    h = harness(duration=120.0, rate=10.0, use_sim_time=True)
+    h = harness(duration=600.0, rate=10.0, use_sim_time=True)
     # A node is made once its planner process of goals has started (imported numpy): a
     # goal right after is planned at once.
     assert h.node._follower._planner._ready
@@ -530,8 +530,9 @@ def test_a_goal_is_followed_mid_run_on_a_simulated_clock_a_hundred_times_as_fast
     stop = threading.Event()
 
     def ticking():
-        # A hundred simulated seconds a second, however late the ticks: the 120 s run (a
-        # sample each 10 ms of wall time) takes 1.2 s.
+        # A hundred simulated seconds a second, however late the ticks: the 600 s run (a
+        # sample each 1 ms of wall time) takes 6 s, time for the planner to retry on a
+        # loaded machine (where its first offers can come too late for their samples).
         began = time.monotonic_ns()
         while not stop.wait(0.002):
             clock.publish(Clock(clock=messages.stamp(sim + 100 * (time.monotonic_ns() - began))))

@@ -37,6 +37,8 @@ P99_FLOOR_MS = 2.0
 # issue's 10 % holds in the bench's 10 s runs (round medians 0.72-1.09); a short run is noisier,
 # and ordinary scheduling would be 3-7x.
 REALTIME_PRIORITY = 50
+# Calls of the clients that may go unanswered (see test_plan_answers_under_load).
+UNANSWERED = 1
 REALTIME_P99_RATIO = 1.5
 
 
@@ -75,6 +77,11 @@ def test_plan_answers_under_load(rounds):
     bad = [(round(lat / 1e6), poses) for sent, lat, poses in rounds[1]['clients']
            if first <= sent <= last and poses != EXPECTED]
     assert plan['bad'] == 0, f'(latency ms, poses) of the bad answers: {bad}'
+    # A client that calls back to back may, rarely, never get its answer: a known fault of
+    # Jazzy's service transport under several such clients, with Fast DDS and Cyclone DDS
+    # alike (ros2/rmw#372). One such call among the clients' is that; a helper that stopped
+    # answering would leave every client waiting.
+    assert plan['unanswered'] <= UNANSWERED, f'(latency ms, poses) of the calls: {bad}'
 
 
 def test_p99_interval_under_load(rounds):
@@ -123,4 +130,5 @@ def test_realtime_p99_interval_under_load(realtime_rounds):
     print(f'SCHED_FIFO: p99 arrival interval unloaded {unloaded["p99_ms"]:.3f} ms, loaded '
           f'{loaded["p99_ms"]:.3f} ms, ratio {ratio:.2f}')
     assert loaded['plan']['calls'] >= CLIENTS and loaded['plan']['bad'] == 0
+    assert loaded['plan']['unanswered'] <= UNANSWERED
     assert ratio <= REALTIME_P99_RATIO

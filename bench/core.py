@@ -160,8 +160,10 @@ def fresh_moving_start(calls=400):
         env.update(extra)
         code = f'from bench import core; core._fresh_run({int(calls)})'
         out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
-                             text=True, check=True,
+                             text=True,
                              cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        if out.returncode:
+            raise RuntimeError(f'the fresh process failed ({out.returncode}): {out.stderr}')
         took, faults = out.stdout.split()[-2:]
         lines.append(f'  {label:<42} {took} ms a plan, {faults} page faults a plan')
     return '\n'.join(['moving start in a fresh process, glibc heap:'] + lines)

@@ -1,7 +1,7 @@
 """The exceptions of orient_traj: one base class for every bad input, and how values are shown."""
 import array
+import reprlib
 from typing import NoReturn
-import warnings
 
 import numpy as np
 
@@ -36,9 +36,10 @@ def real_array(value: object, name: str, rule: str, rows: bool = False) -> np.nd
     """
     Return `value` as a float ndarray, or refuse it in one line if it is not real numbers.
 
-    numpy alone would raise its own error for text, turn None into nan, read bytes as
-    their codes, use the hidden data of masked entries, and drop the imaginary part of
-    complex numbers with only a warning (a rotation silently changed).
+    numpy alone would raise its own error for text, parse text of digits as numbers, turn
+    None into nan, read a bytearray as its byte codes, use the hidden data of masked
+    entries, and drop the imaginary part of complex numbers with only a warning (a rotation
+    silently changed).
 
     Parameters
     ----------
@@ -54,57 +55,60 @@ def real_array(value: object, name: str, rule: str, rows: bool = False) -> np.nd
     Raises
     ------
     OrientationError
-        ``name: rule: value`` for text, bytes, None, booleans, complex numbers, masked
-        entries, a ragged nesting or anything that does not convert.
+        ``name: rule: value`` for text, bytes, None, booleans, complex numbers, a masked
+        array with masked entries, a ragged nesting, or anything that does not convert
+        (with the reason it gave).
 
     """
-    given, seen = _real(value)
+    given, seen, error = _real(value)
     if given is not None:
         return given
-    if rows and not isinstance(value, (str, bytes, bytearray, memoryview)):
+    # The reason a value's own conversion gave (numpy's, for a ragged list, says less than
+    # the list shown does).
+    why = '' if error is None or isinstance(value, (list, tuple)) else ' (' + ' '.join(
+        clip(f'{type(error).__name__}: {printable(error)}').split()) + ')'
+    if rows:
         found = _bad_row(value, seen)
         if found is not None:
             fail(f'{name}[{found[0]}]', rule, brief(found[1]))
-    fail(name, rule, brief(value))
-
-
-# numpy >= 1.25 has it in numpy.exceptions, older ones at the top.
-_COMPLEX_WARNING = getattr(getattr(np, 'exceptions', np), 'ComplexWarning')
+    fail(name, rule, brief(value) + why)
 
 
 def _real(value):
     """
-    Convert `value` if it is real numbers (see `real_array`): (float ndarray or None, seen).
+    Convert `value` if it is real numbers (see `real_array`): (floats, seen, error).
 
-    ``seen`` is `value` as an ndarray, where numpy could make one (else None).
+    ``floats`` is the float ndarray, or None if `value` is refused; ``seen`` is `value` as
+    an ndarray where numpy could make one (else None); ``error`` is the exception its
+    conversion raised, if any.
     """
-    if isinstance(value, (str, bytes, bytearray, memoryview)) or (
+    if isinstance(value, (str, bytes, bytearray)) or (
             np.ma.isMaskedArray(value) and np.ma.getmaskarray(value).any()):
-        return None, None
+        return None, None, None
     try:
         given = np.asarray(value)
     except MemoryError:
         raise
-    except Exception:  # noqa: B902 - whatever the value's own code raises, it is no number
-        return None, None
+    except Exception as err:  # noqa: B902 - whatever the value's own code raises
+        return None, None, err
     kind = given.dtype.kind
     if kind in 'iuf':
-        return given.astype(float, copy=False), given
-    if kind != 'O' or any(map(_not_number, given.flat)):
-        return None, given
+        return given.astype(float, copy=False), given, None
     try:
-        # Objects: float() of each, which for a complex one only warns.
-        with warnings.catch_warnings():
-            warnings.simplefilter('error', _COMPLEX_WARNING)
-            return given.astype(float), given
+        # Objects: float() of each, once none is of a kind it would misread.
+        if kind == 'O' and not any(map(_not_number, given.flat)):
+            return given.astype(float), given, None
     except MemoryError:
         raise
-    except Exception:  # noqa: B902 - whatever the value's own code raises, it is no number
-        return None, given
+    except Exception as err:  # noqa: B902 - whatever the value's own code raises
+        return None, given, err
+    return None, given, None
 
 
 def _not_number(item):
-    return item is None or isinstance(item, _NOT_NUMBERS)
+    """Tell whether an object in an array is one float() would refuse or misread."""
+    return item is None or isinstance(item, _NOT_NUMBERS) or (
+        isinstance(item, np.ndarray) and item.dtype.kind not in 'iuf')
 
 
 _NOT_NUMBERS = (str, bytes, bytearray, bool, np.bool_, complex, np.complexfloating)
@@ -115,7 +119,8 @@ def _bad_row(value, given):
     """
     Find the first row of a refused 2-D `value` that is not real numbers: (i, row), or None.
 
-    `given` is `value` as an ndarray, if numpy could make one.
+    `given` is `value` as an ndarray, if numpy could make one. None where `value` is not
+    rows (a single orientation's values, say).
     """
     try:
         if given is not None and given.ndim == 2 and len(given):
@@ -128,9 +133,14 @@ def _bad_row(value, given):
             elif given.dtype.kind == 'c':
                 i = int(np.argmax((given.imag != 0).any(axis=1)))
                 return i, given[i]
-            else:
-                return 0, given[0]
+            elif isinstance(value, np.ndarray):
+                return 0, given[0]  # text, bytes or booleans throughout
+        elif given is not None and given.dtype.kind != 'O':
+            return None
+        # Mixed rows (numpy wrote them all as text), ragged ones, or objects.
         for i, row in enumerate(value):
+            if isinstance(row, (str, bytes)) or not hasattr(row, '__len__'):
+                return None
             if _real(row)[0] is None:
                 return i, row
     except MemoryError:
@@ -140,21 +150,27 @@ def _bad_row(value, given):
     return None
 
 
+_BRIEF = reprlib.Repr()
+_BRIEF.maxlevel, _BRIEF.maxstring, _BRIEF.maxother, _BRIEF.maxlong = 3, SHOWN, SHOWN, SHOWN
+_BRIEF.maxlist = _BRIEF.maxtuple = _BRIEF.maxdict = _BRIEF.maxset = 8
+
+
 def brief(value: object, limit: int = SHOWN) -> str:
     """
-    Return `value` as :func:`shown` does, on one line, never costly or failing.
+    Return `value` as a message quotes it: one printable line, short, cheap to make.
 
-    A large array or list is described by its type and size rather than written out.
+    An array with more than a row or 8 values is described by its type and shape; lists,
+    mappings and texts are written only up to their first items and characters.
     """
-    if isinstance(value, np.ndarray) and (value.ndim > 1 or value.size > 8):
-        return f'{value.dtype} array of shape {value.shape}'
-    if isinstance(value, (list, tuple)) and len(value) > 16:
-        return f'a {type(value).__name__} of {len(value)} items'
     try:
-        text = shown(value, limit)
-    except Exception:  # noqa: B902 - a repr that fails or recurses too deep
-        return f'a {type(value).__name__}'
-    return ' '.join(text.split())
+        if isinstance(value, np.ndarray) and (value.ndim > 1 or value.size > 8):
+            return f'{value.dtype} array of shape {value.shape}'
+        if isinstance(value, str):
+            return ' '.join(printable(shown(value, limit)).split())
+        text = _BRIEF.repr(value)
+    except Exception:  # noqa: B902 - a repr that fails, or a number too long to write
+        return f'a value of type {printable(type(value).__name__)}'
+    return clip(' '.join(printable(text).split()), limit)
 
 
 def limit_text(limit):

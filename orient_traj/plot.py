@@ -24,8 +24,8 @@ V_LABEL = 'V (chord between unit quaternions)'
 DPI = 100
 # A title longer than this is cut (laying out a long one takes minutes).
 MAX_TITLE = 1000
-# The most instants moving_frame draws (each a 3-D panel of its own).
-MAX_INSTANTS = 24
+# The most instants moving_frame draws (each a 3-D panel of its own, 3.2 inches wide).
+MAX_INSTANTS = 100
 #: What ``plot_series`` writes, in this order.
 PLOT_FILES = ('sphere.png', 'speed.png', 'rates.png', 'frames.png')
 #: The legend entry of the lines that mark where a run was retargeted to a new plan.
@@ -150,7 +150,7 @@ def check_arrays(t, quaternions, angular_velocity, angular_acceleration, speed,
 
 
 def _save(fig, path):
-    if not isinstance(path, (str, os.PathLike)):
+    if not isinstance(path, (str, bytes, os.PathLike)):
         fail('path', 'must be the name of a PNG file to write', brief(path))
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
@@ -367,7 +367,7 @@ def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
         The PNG file to write.
     instants : int, keyword-only
         How many evenly spaced samples to draw, the first and the last included: 1 to
-        ``MAX_INSTANTS`` (24).
+        ``MAX_INSTANTS`` (100).
     title : str, keyword-only
         The figure's title.
 
@@ -382,8 +382,9 @@ def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
     if len(t) != tips.shape[1]:
         fail('moving_frame', 't and quaternions must have as many rows',
              f'{len(t)} and {tips.shape[1]}')
-    if isinstance(instants, bool) or not isinstance(instants, (int, np.integer)) or \
-            not 1 <= instants <= MAX_INSTANTS:
+    whole = not isinstance(instants, bool) and isinstance(
+        instants, (int, float, np.integer, np.floating)) and float(instants).is_integer()
+    if not (whole and 1 <= instants <= MAX_INSTANTS):
         fail('instants', f'must be a whole number from 1 to {MAX_INSTANTS}', brief(instants))
     count = min(int(instants), len(t))
     picks = np.unique(np.round(np.linspace(0, len(t) - 1, max(count, 1))).astype(int))

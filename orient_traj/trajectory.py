@@ -254,7 +254,8 @@ def _key(value, name, orthonormalize):
 
 def parse_keys(start, goal, waypoints=(), orthonormalize=False):
     """Parse start, waypoints and goal into :class:`~orient_traj.text.Orientation` keys."""
-    # A set or a mapping has no order of its own: its waypoints would come in any.
+    # A set has no order of its own (its waypoints would come in any), and a mapping's
+    # items are not orientations.
     listed = hasattr(waypoints, '__len__') and not isinstance(
         waypoints, (str, bytes, bytearray, Mapping, AbstractSet))
     if not listed or (isinstance(waypoints, np.ndarray) and waypoints.ndim == 0):
@@ -268,8 +269,6 @@ def parse_keys(start, goal, waypoints=(), orthonormalize=False):
 
 
 def _euler_sequence(keys, euler_seq):
-    if euler_seq is not None and not isinstance(euler_seq, str):
-        fail('euler_seq', 'must be a sequence name such as ZXZ or xyz', brief(euler_seq))
     if euler_seq:
         if euler_seq.lower() == 'rpy':
             return 'xyz'
@@ -348,9 +347,13 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     """
     check_method(method)
     check_profile(profile)
-    if not isinstance(orthonormalize, (bool, np.bool_)):
+    if not (orthonormalize is None or isinstance(orthonormalize, (bool, np.bool_)) or
+            (isinstance(orthonormalize, int) and orthonormalize in (0, 1))):
         fail('orthonormalize', 'must be True or False', brief(orthonormalize))
-    if euler_seq is not None:
+    orthonormalize = bool(orthonormalize)
+    if euler_seq is not None and not isinstance(euler_seq, str):
+        fail('euler_seq', 'must be a sequence name such as ZXZ or xyz', brief(euler_seq))
+    if euler_seq:
         # Checked whatever the method, so that a mistyped sequence is never silently unused.
         _euler_sequence((), euler_seq)
     limits = {name: None if value is None else _positive(name, value, high=MAX_LIMIT, unit=unit)

@@ -422,7 +422,7 @@ def _nested(depth):
     # Written out, the array's repr would run over two lines.
     (np.array([[0, 0, 1j, 1], [0, 0, 0, 1]]), 'complex128 array of shape (2, 4)'),
     ([0.0, 0.0, np.complex64(1j), 1.0], '[0.0, 0.0, np.complex64(1j), 1.0]'),
-    (_nested(5000), 'a list'),
+    (_nested(5000), '[[[[...]]]]'),
     (bytearray(b'\0\0\1\0'), "bytearray(b'\\x00\\x00\\x01\\x00')"),
     ([False, False, True, False], '[False, False, True, False]'),
     (np.ma.masked_array([0.0, 0.0, 1.0, 0.0], mask=[0, 0, 1, 0]), None),
@@ -454,6 +454,69 @@ def test_a_batch_names_its_first_row_that_is_not_numbers():
     assert str(info.value).startswith('quaternion[3]: values must be real numbers: array([0')
 
 
+def test_a_batch_names_the_row_that_holds_text_not_the_first():
+    # numpy writes every row of such a list as text; the row that was text is named.
+    with pytest.raises(ot.OrientationError) as info:
+        ot.to_quaternion('quaternion', [[0, 0, 0, 1], [0, 0, 'x', 1]])
+    assert str(info.value) == "values[1]: values must be real numbers: [0, 0, 'x', 1]"
+    # One orientation's values are not rows: the whole is named.
+    with pytest.raises(ot.OrientationError) as info:
+        ot.to_quaternion('quaternion', [0, 0, 'x', 1])
+    assert str(info.value) == "values: values must be real numbers: [0, 0, 'x', 1]"
+
+
+class _Tensor:
+    """A value whose conversion to an array raises, with a reason worth showing."""
+
+    def __array__(self, *args, **kwargs):
+        raise TypeError("can't convert cuda:0 device type tensor to numpy")
+
+
+def test_a_refusal_says_why_the_value_did_not_convert():
+    with pytest.raises(ot.OrientationError) as info:
+        plan(IDENTITY, _Tensor())
+    assert str(info.value).endswith(
+        "(TypeError: can't convert cuda:0 device type tensor to numpy)"), str(info.value)
+
+
+@pytest.mark.parametrize('value', [
+    ([0.5] * 3_000_000, [1] * 10, 'x'),          # written out: 15 MB
+    [0.0, 0.0, 'x' * 10_000, 1.0],
+    [0, 0, type('Shown', (), {'__repr__': lambda self: 'a\x1b[2Jb\nc'})(), 1],
+])
+def test_a_refused_value_is_shown_short_printable_and_on_one_line(value):
+    with pytest.raises(ot.OrientationError) as info:
+        plan(value, R1)
+    text = str(info.value)
+    assert '\n' not in text and '\x1b' not in text and len(text) < 400, text
+
+
+@pytest.mark.parametrize('euler_seq', ['', None])
+@pytest.mark.parametrize('method', ['slerp', 'lin_euler'])
+def test_an_empty_euler_seq_is_no_sequence(euler_seq, method):
+    # The command line's --euler-seq '' and the API's default alike.
+    traj = plan(R0, 'rpy(0, 0, 1.5)', euler_seq=euler_seq, method=method, samples=5)
+    assert traj.euler_seq == ('xyz' if method == 'lin_euler' else None)
+
+
+@pytest.mark.parametrize('flag', [0, 1, None, np.bool_(True), False])
+def test_orthonormalize_takes_what_means_yes_or_no(flag):
+    assert len(plan(IDENTITY, R1, samples=5, orthonormalize=flag)) == 5
+
+
+def test_a_memoryview_of_floats_is_numbers():
+    goal = np.array([0.0, 0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(plan(IDENTITY, memoryview(goal)).keys[-1], goal)
+
+
+def test_object_values_leave_the_warning_filters_as_they_were():
+    from fractions import Fraction
+    before = list(warnings.filters)
+    np.testing.assert_array_equal(
+        ot.to_quaternion('quaternion', [Fraction(0)] * 3 + [Fraction(1)]), IDENTITY)
+    assert warnings.filters == before
+
+
 @pytest.mark.parametrize('name', ['duration', 'rate', 'max_velocity'])
 @pytest.mark.parametrize('value', [10 ** 400, 2 ** 1024])
 def test_ints_beyond_any_float_are_refused_in_one_line(name, value):
@@ -462,8 +525,10 @@ def test_ints_beyond_any_float_are_refused_in_one_line(name, value):
         kwargs = {'duration': None, 'max_velocity': 1.0, 'rate': value}
     with pytest.raises(ot.OrientationError) as info:
         plan(IDENTITY, R1, **kwargs)
-    assert str(info.value).startswith(f'{name}: must be a finite number > 0: ') and \
-        str(info.value).endswith(' characters)'), str(info.value)
+    text = str(info.value)
+    # Its digits are shown as far as a message quotes a value.
+    assert text.startswith(f'{name}: must be a finite number > 0: ') and '...' in text and \
+        len(text) < 150, text
 
 
 @pytest.mark.parametrize('waypoints', [{'rpy(0, 0, 2)', 'rpy(0, 0, -2)'},

@@ -77,10 +77,10 @@ def test_plan_answers_under_load(rounds):
     bad = [(round(lat / 1e6), poses) for sent, lat, poses in rounds[1]['clients']
            if first <= sent <= last and poses != EXPECTED]
     assert plan['bad'] == 0, f'(latency ms, poses) of the bad answers: {bad}'
-    # A client that calls back to back may, rarely, never get its answer: a known fault of
-    # Jazzy's service transport under several such clients, with Fast DDS and Cyclone DDS
-    # alike (ros2/rmw#372). One such call among the clients' is that; a helper that stopped
-    # answering would leave every client waiting.
+    # A client that calls back to back may, rarely, never get its answer (once in a CI run
+    # here; others report clients of Jazzy services left waiting so, with Fast DDS and
+    # Cyclone DDS alike: ros2/rmw#372, open, its cause not found). One such call is
+    # allowed; a helper that stopped answering would leave every client waiting.
     assert plan['unanswered'] <= UNANSWERED, f'(latency ms, poses) of the calls: {bad}'
 
 

@@ -212,6 +212,22 @@ def clip(text: str, limit: int = SHOWN) -> str:
     return text if len(text) <= limit else f'{text[:limit]}… ({len(text)} characters)'
 
 
+#: Longest part of a path that a message quotes: its end, where the file's name is.
+SHOWN_PATH = 160
+
+
+def shown_path(path: object) -> str:
+    """
+    Return `path` as a message shows it: printable, and if long, its last `SHOWN_PATH`.
+
+    A cut path starts with ``…`` and ends with its length.
+    """
+    text = printable(path)
+    if len(text) <= SHOWN_PATH:
+        return text
+    return f'…{text[-SHOWN_PATH:]} ({len(text)} characters)'
+
+
 def printable(value: object) -> str:
     """
     Return `value` as text, its non-printable characters escaped as in a Python literal.

@@ -17,7 +17,8 @@ from mcap.exceptions import McapError
 import numpy as np
 from orient_traj.bag.decode import ORIENTATION_TYPE, stamped_values, TWIST_TYPE, Undecodable
 from orient_traj.bag.reader import BagReader, MAGIC
-from orient_traj.errors import brief, fail, OrientationError, printable
+from orient_traj.errors import (
+    brief, fail, OrientationError, printable, real_array, shown_path)
 from orient_traj.rotations.kinds import QUATERNION_NORM_LIMIT
 from orient_traj.rotations.quaternion import (
     quaternion_conjugate, quaternion_multiply, sign_continuous)
@@ -29,7 +30,8 @@ DIFFERENCED_ALPHA = 'α by differencing ω over t (numpy.gradient), not analytic
 # What plot reads before it parses: a plan file's bytes (a `plan` csv of about 350,000 samples,
 # a json of about 200,000; parsing takes about ten times the file in memory), the nesting of a
 # plan json (its own is 3 deep), the characters of one number or csv value (a plan writes at
-# most 24), and the samples drawn from a bag.
+# most 24), and the samples drawn from a bag or a csv (whose short rows would take dozens of
+# times the file).
 MAX_PLAN_BYTES = 64 * 1024 * 1024
 MAX_JSON_DEPTH = 16
 MAX_NUMBER_CHARS = 100
@@ -59,7 +61,7 @@ Series = collections.namedtuple(
 
 
 def _bad(source, rule):
-    raise OrientationError(f'{source}: {rule}')
+    raise OrientationError(f'{shown_path(source)}: {rule}')
 
 
 def shown_name(name):
@@ -108,11 +110,17 @@ def _check_series(source, t, quaternions, omega, alpha, speed, jerk=None):
             _bad(source, f'{name} must be finite, sample {bad[0]} is not')
     if not np.isfinite(t).all():
         _bad(source, f't must be finite, sample {np.flatnonzero(~np.isfinite(t))[0]} is not')
-    steps = np.diff(t)
+    with np.errstate(over='ignore'):
+        steps = np.diff(t)
     if (steps <= 0).any():
         i = int(np.flatnonzero(steps <= 0)[0])
         _bad(source, f't must increase from sample to sample, sample {i + 1} has '
-             f't = {t[i + 1]!r} after {t[i]!r}')
+             f't = {float(t[i + 1])!r} after {float(t[i])!r}')
+    if not np.isfinite(steps).all():
+        # Times near ±1.8e308 whose step overflows: no axis can be drawn over them.
+        i = int(np.flatnonzero(~np.isfinite(steps))[0])
+        _bad(source, f't must step by finite amounts, sample {i + 1} has t = '
+             f'{float(t[i + 1])!r} after {float(t[i])!r}')
     norms = np.linalg.norm(quaternions, axis=1)
     off = np.abs(norms - 1)
     if (off > QUATERNION_NORM_LIMIT).any():
@@ -134,6 +142,11 @@ def _load_csv(source, text):
         line = data.count(b'\n', 0, long_value) + 1
         _bad(source, f'line {line}: a value must be at most {MAX_NUMBER_CHARS} characters, got '
              'a longer one')
+    # Bounded before the lines are split: short rows would take dozens of times the file.
+    rows = data.count(b'\n') - 1  # the lines after the header's
+    if rows > MAX_PLOT_SAMPLES:
+        _bad(source, f'a plan csv must have at most {MAX_PLOT_SAMPLES} samples, got {rows} '
+             'lines of them')
     lines = text.splitlines()
     numbered = [(n, line) for n, line in enumerate(lines[1:], start=2) if line.strip()]
     rows = [line.split(',') for _, line in numbered]
@@ -219,8 +232,9 @@ def _load_json(source, text):
         if key not in record:
             continue
         try:
-            arrays[key] = np.array(record[key], dtype=float)
-        except (TypeError, ValueError):
+            # Numbers only: no text of digits, no booleans (real_array).
+            arrays[key] = real_array(record[key], key, 'must be numbers')
+        except OrientationError:
             _bad(source, f'{key} must be a list of numbers (or of rows of numbers)')
     t = arrays['t']
     if t.ndim != 1:

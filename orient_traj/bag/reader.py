@@ -298,6 +298,10 @@ def _read(stream, count):
     return data
 
 
+# The opcode MCAP reserves (no record has it): what zero bytes read as.
+_RESERVED = 0
+
+
 def _heads(stream, start, end):
     """Yield the offset, opcode and length of each record from `start` to `end`."""
     offset = start
@@ -488,6 +492,10 @@ class _File:
         self.readable_bytes = len(MAGIC)
         try:
             for offset, opcode, length in _heads(stream, len(MAGIC), self.size):
+                if opcode == _RESERVED or (offset == len(MAGIC) and opcode != Opcode.HEADER):
+                    # Zeros (a file grown before a crash, or a sparse one) or no header:
+                    # nothing readable from here, however long the rest.
+                    break
                 if opcode in _READERS or opcode in (Opcode.MESSAGE, Opcode.CHUNK):
                     self._take(stream, offset, opcode, length)
                 self.readable_bytes = offset + _HEAD.size + length

@@ -1,7 +1,12 @@
 """``orient-traj plan``: plan a trajectory and print it (or write it) as csv or json."""
+import os
+import stat
 import sys
+import tempfile
 
-from orient_traj.cli.common import add_plan_options, OneLineParser, plan_options, run
+from orient_traj.cli.common import (
+    add_plan_options, CommandFailed, OneLineParser, plan_options, run)
+from orient_traj.errors import shown_path
 
 PROG = 'orient-traj plan'
 
@@ -25,9 +30,45 @@ def _plan(args):
     traj = plan(args.start, args.goal, method=args.method, **plan_options(args))
     text = traj.to_csv() if args.format == 'csv' else traj.to_json() + '\n'
     if args.output:
-        with open(args.output, 'w', encoding='utf-8') as f:
-            f.write(text)
-        print(f'orient-traj: wrote {len(traj)} samples to {args.output}', file=sys.stderr)
+        _write_whole(args.output, text)
+        print(f'orient-traj: wrote {len(traj)} samples to {shown_path(args.output)}',
+              file=sys.stderr)
     else:
         sys.stdout.write(text)
     return 0
+
+
+def _write_whole(path, text):
+    """
+    Write `text` to `path` whole or not at all: into a file beside it, then renamed.
+
+    A write that fails (a full disk, a file size limit) leaves an existing file as it was.
+    Only a regular file (or none yet) is replaced so; a device, a FIFO or a symbolic link
+    is written through, as ``open`` would.
+    """
+    cannot = f'cannot write -o {shown_path(path)}'
+    if os.path.isdir(path):
+        raise CommandFailed(f'{cannot}: it is a directory')
+    try:
+        if os.path.islink(path) or (os.path.exists(path) and
+                                    not stat.S_ISREG(os.stat(path).st_mode)):
+            with open(path, 'w', encoding='utf-8') as stream:
+                stream.write(text)
+            return
+        fd, part = tempfile.mkstemp(prefix='.orient_traj_', suffix='.part',
+                                    dir=os.path.dirname(os.path.abspath(path)))
+    except OSError as err:
+        raise CommandFailed(f'{cannot}: {err.strerror or err}') from err
+    try:
+        with os.fdopen(fd, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+        # mkstemp's file is private (0600); the plan gets what open() would have given it.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(part, 0o666 & ~umask)
+        os.replace(part, path)
+    except OSError as err:
+        raise CommandFailed(f'{cannot}: {err.strerror or err}') from err
+    finally:
+        if os.path.exists(part):
+            os.unlink(part)

@@ -1,6 +1,7 @@
 """Tests of orient_traj.bag.reader, info and the info command: whole, cut and foreign files."""
 import os
 import random
+import time
 
 from geometry_msgs.msg import PoseStamped, QuaternionStamped
 from mcap.reader import make_reader
@@ -87,15 +88,19 @@ def test_reads_every_message_in_time_order_with_its_topic_facts(chunked):
     assert [m.data for m in single.messages()] == [m.data for m in reader.messages()]
 
 
-def test_a_cut_file_reads_up_to_its_last_complete_chunk(chunked, tmp_path):
-    bag, messages = chunked
-    path = os.path.join(bag, 'chunked_0.mcap')
-    with open(path, 'rb') as stream:
+def _chunk_ends(bag):
+    """Return the bytes of the bag's one file and where each of its chunks ends, in order."""
+    with open(os.path.join(bag, 'chunked_0.mcap'), 'rb') as stream:
         data = stream.read()
         stream.seek(0)
         summary = make_reader(stream).get_summary()
-    ends = sorted(index.chunk_start_offset + index.chunk_length
-                  for index in summary.chunk_indexes)
+    return data, sorted(index.chunk_start_offset + index.chunk_length
+                        for index in summary.chunk_indexes)
+
+
+def test_a_cut_file_reads_up_to_its_last_complete_chunk(chunked, tmp_path):
+    bag, messages = chunked
+    data, ends = _chunk_ends(bag)
     ordered = [(m.topic, m.data, m.log_time) for m in BagReader(bag).messages()]
     rng = random.Random(11)
     cuts = sorted(rng.sample(range(ends[0] - 50, len(data) - 1), 25)) + [ends[5], ends[5] - 1]
@@ -112,6 +117,34 @@ def test_a_cut_file_reads_up_to_its_last_complete_chunk(chunked, tmp_path):
         assert sorted(got) == sorted(messages[:complete])
         assert reader.message_count == complete
         assert set(got) <= set(ordered)
+
+
+def test_zeros_after_a_cut_are_the_end_of_what_is_readable(chunked, tmp_path):
+    # A file grown before a crash (or a sparse one) reads as zeros: records of the
+    # reserved opcode 0, 9 bytes each. They end what is readable at once, however many.
+    bag, messages = chunked
+    data, ends = _chunk_ends(bag)
+    end = ends[9]
+    target = tmp_path / 'zeros.mcap'
+    target.write_bytes(data[:end])
+    with open(target, 'r+b') as stream:
+        stream.truncate(end + 2 * 1024 ** 3)  # 2 GiB more, as a hole: no disk used
+    started = time.monotonic()
+    reader = BagReader(str(target))
+    assert time.monotonic() - started < 5.0
+    assert reader.truncated and reader.message_count == 10
+    assert sorted(m.data for m in reader.messages()) == sorted(m[1] for m in messages[:10])
+
+
+def test_a_file_of_the_magic_and_zeros_is_refused_at_once(tmp_path):
+    target = tmp_path / 'sparse.mcap'
+    target.write_bytes(b'\x89MCAP0\r\n')
+    with open(target, 'r+b') as stream:
+        stream.truncate(2 * 1024 ** 3)
+    started = time.monotonic()
+    with pytest.raises(BagError, match='truncated beyond use: not even the MCAP header'):
+        BagReader(str(target))
+    assert time.monotonic() - started < 5.0
 
 
 def test_info_shows_counts_types_times_and_the_parameters(chunked):

@@ -377,3 +377,80 @@ def test_compare_samples_are_bounded_before_planning(tmp_path):
                  f'{compare.MAX_COMPARE_SAMPLES} samples each')
         assert 'planned' not in result[2]
     assert not (tmp_path / 'out').exists()
+
+
+def _small_files():
+    import resource
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+
+@pytest.mark.parametrize('fmt', ['csv', 'json'])
+def test_plan_o_leaves_the_old_file_whole_when_the_write_fails(tmp_path, fmt):
+    # A file size limit (as a full disk would) cuts the plan's write: the old file stays.
+    target = tmp_path / 'plan.out'
+    target.write_text('precious\n')
+    done = subprocess.run([CLI, 'plan', '--start', 'rpy(0, 0, 0)', '--goal', 'rpy(0, 0, 1)',
+                           '--format', fmt, '-o', 'plan.out'], cwd=tmp_path,
+                          preexec_fn=_small_files, capture_output=True, text=True)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        'orient-traj plan: error: cannot write -o plan.out: File too large']
+    assert target.read_text() == 'precious\n'
+    assert os.listdir(tmp_path) == ['plan.out']  # no part file left
+
+
+def test_plan_o_writes_through_a_link_and_names_a_directory(tmp_path):
+    (tmp_path / 'real.csv').write_text('old\n')
+    os.symlink('real.csv', tmp_path / 'link.csv')
+    os.mkdir(tmp_path / 'adir')
+    argv = [CLI, 'plan', '--start', 'rpy(0, 0, 0)', '--goal', 'rpy(0, 0, 1)', '-o']
+    done = subprocess.run(argv + ['link.csv'], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0 and os.path.islink(tmp_path / 'link.csv')
+    assert (tmp_path / 'real.csv').read_text().startswith('t,qx,qy,qz,qw')
+    done = subprocess.run(argv + ['adir'], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 1 and done.stderr.strip() == (
+        'orient-traj plan: error: cannot write -o adir: it is a directory')
+
+
+def test_times_whose_step_overflows_are_refused_in_one_line(tmp_path):
+    source = tmp_path / 'span.csv'
+    source.write_text('t,qx,qy,qz,qw,wx,wy,wz,speed\n'
+                      '-1.7976931348623157e308,0,0,0,1,0,0,1,0.1\n'
+                      '1.7976931348623157e308,0,0,0,1,0,0,1,0.1\n')
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # no overflow warning on the way
+        with pytest.raises(ot.OrientationError) as caught:
+            series_module.load_series(str(source))
+    assert str(caught.value).endswith(
+        't must step by finite amounts, sample 1 has t = 1.7976931348623157e+308 after '
+        '-1.7976931348623157e+308')
+
+
+@pytest.mark.parametrize('times', [['0', '0.25'], [False, True]])
+def test_a_plan_json_of_text_or_booleans_for_numbers_is_refused(tmp_path, times):
+    source = tmp_path / 'p.json'
+    source.write_text(json.dumps({'t': times, 'quaternions': [[0, 0, 0, 1]] * 2,
+                                  'angular_velocity': [[0, 0, 0]] * 2, 'speed': [0, 0]}))
+    with pytest.raises(ot.OrientationError) as caught:
+        series_module.load_series(str(source))
+    assert str(caught.value).endswith(': t must be a list of numbers (or of rows of numbers)')
+
+
+def test_a_source_name_is_shown_printable_and_short(tmp_path):
+    for name in ('evil\n\x1b[31mred.csv', 'x' * 250 + '.csv'):
+        with pytest.raises(ot.OrientationError) as caught:
+            series_module.load_series(str(tmp_path / name))
+        text = str(caught.value)
+        assert '\n' not in text and '\x1b' not in text and len(text) < 260, text
+        assert name[-20:] in text or 'red.csv' in text  # the file's own name
+
+
+def test_a_plan_csv_of_too_many_short_rows_is_refused_before_it_is_split(tmp_path):
+    source = tmp_path / 'rows.csv'
+    rows = b'0,0,0,0,1,0,0,0,0\n' * (series_module.MAX_PLOT_SAMPLES + 2)
+    source.write_bytes(b't,qx,qy,qz,qw,wx,wy,wz,speed\n' + rows)
+    with pytest.raises(ot.OrientationError) as caught:
+        series_module.load_series(str(source))
+    assert str(caught.value).endswith(
+        f': a plan csv must have at most {series_module.MAX_PLOT_SAMPLES} samples, got '
+        f'{series_module.MAX_PLOT_SAMPLES + 2} lines of them')

@@ -122,6 +122,34 @@ def goal_planner(pid):
     return _spawned(pid, planner=True)
 
 
+def waiting_in(pid, depth=0):
+    """
+    Describe where process `pid` and its children wait: each thread's name, kernel wait.
+
+    For the message of a test whose process did not end in time.
+    """
+    lines = []
+    try:
+        tasks = sorted(os.listdir(f'/proc/{pid}/task'), key=int)
+    except OSError:
+        return [f'{"  " * depth}process {pid}: gone']
+    lines.append(f'{"  " * depth}process {pid}:')
+    children = []
+    for task in tasks:
+        try:
+            base = f'/proc/{pid}/task/{task}'
+            with open(f'{base}/comm') as name, open(f'{base}/wchan') as channel, \
+                    open(f'{base}/children') as listed:
+                lines.append(f'{"  " * depth}  {name.read().strip()} ({task}) in '
+                             f'{channel.read() or "-"}')
+                children += listed.read().split()
+        except OSError:
+            continue
+    for child in children:
+        lines += waiting_in(int(child), depth + 1)
+    return lines
+
+
 def fifo_allowed(priority):
     """Return whether ``chrt -f PRIORITY`` can start a process here (root or CAP_SYS_NICE)."""
     chrt = shutil.which('chrt')

@@ -17,7 +17,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from std_srvs.srv import Trigger
-from support import call_service, NODE, spun_client, wait as support_wait
+from support import call_service, NODE, spun_client, wait as support_wait, waiting_in
 import yaml
 
 CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config' / 'default.yaml'
@@ -51,6 +51,12 @@ def interrupt(process):
     process.send_signal(signal.SIGINT)
     try:
         status = process.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        # Where it waits, for the message (a node that does not end is a failure all the
+        # same).
+        where = '\n'.join(waiting_in(process.pid))
+        process.kill()
+        pytest.fail(f'the node had not ended 5 s after SIGINT; it waited in:\n{where}')
     finally:
         if process.poll() is None:
             process.kill()

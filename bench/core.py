@@ -110,6 +110,12 @@ def moving_cases(rng, calls):
     return goals, omega, alpha
 
 
+def _moving_plan(start, goal, velocity, acceleration, limits=ARM):
+    """Plan the spline from a moving start to `goal` in least time at 1 kHz within `limits`."""
+    return ot.plan(start, goal, method='spline', duration=None, rate=1000.0,
+                   initial_velocity=velocity, initial_acceleration=acceleration, **limits)
+
+
 def moving_start(rng, calls=400):
     """Time one least-time `plan` from a moving start over random cases: p50, p99, max."""
     arm = ARM
@@ -118,8 +124,7 @@ def moving_start(rng, calls=400):
     times, samples = [], []
     for goal, w0, a0 in zip(goals, omega, alpha):
         begin = time.perf_counter()
-        traj = ot.plan(start, goal, method='spline', duration=None, rate=1000.0,
-                       initial_velocity=w0, initial_acceleration=a0, **arm)
+        traj = _moving_plan(start, goal, w0, a0, arm)
         times.append(time.perf_counter() - begin)
         samples.append(len(traj))
     p50, p99, top = np.percentile(times, [50, 99, 100]) * 1e3
@@ -133,13 +138,11 @@ def _fresh_run(calls):
     """In a fresh process: time `calls` moving-start plans; print mean ms and faults a call."""
     goals, omega, alpha = moving_cases(np.random.default_rng(2026), calls)
     start = np.array([0.0, 0.0, 0.0, 1.0])
-    ot.plan(start, goals[0], method='spline', duration=None, rate=1000.0,
-            initial_velocity=omega[0], initial_acceleration=alpha[0], **ARM)
+    _moving_plan(start, goals[0], omega[0], alpha[0])
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     begin = time.perf_counter()
     for goal, w0, a0 in zip(goals, omega, alpha):
-        ot.plan(start, goal, method='spline', duration=None, rate=1000.0,
-                initial_velocity=w0, initial_acceleration=a0, **ARM)
+        _moving_plan(start, goal, w0, a0)
     took = (time.perf_counter() - begin) / calls
     faults = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / calls
     print(f'{took * 1e3:.2f} {faults:.1f}')

@@ -387,7 +387,7 @@ def moving_frame(t, quaternions, path, *, instants=5, title='Moving frame'):
     if not (whole and 1 <= instants <= MAX_INSTANTS):
         fail('instants', f'must be a whole number from 1 to {MAX_INSTANTS}', brief(instants))
     count = min(int(instants), len(t))
-    picks = np.unique(np.round(np.linspace(0, len(t) - 1, max(count, 1))).astype(int))
+    picks = np.unique(np.round(np.linspace(0, len(t) - 1, count)).astype(int))
     fig = _figure(3.2 * len(picks), 3.9)
     for n, i in enumerate(picks):
         ax = fig.add_subplot(1, len(picks), n + 1, projection='3d')

@@ -143,10 +143,10 @@ def _load_csv(source, text):
         _bad(source, f'line {line}: a value must be at most {MAX_NUMBER_CHARS} characters, got '
              'a longer one')
     # Bounded before the lines are split: short rows would take dozens of times the file.
-    rows = data.count(b'\n') - 1  # the lines after the header's
-    if rows > MAX_PLOT_SAMPLES:
-        _bad(source, f'a plan csv must have at most {MAX_PLOT_SAMPLES} samples, got {rows} '
-             'lines of them')
+    after_header = data.count(b'\n') - 1
+    if after_header > MAX_PLOT_SAMPLES:
+        _bad(source, f'a plan csv must have at most {MAX_PLOT_SAMPLES} samples, got '
+             f'{after_header} lines of them')
     lines = text.splitlines()
     numbered = [(n, line) for n, line in enumerate(lines[1:], start=2) if line.strip()]
     rows = [line.split(',') for _, line in numbered]

@@ -44,7 +44,7 @@ from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.metadata import (MAX_METADATA_YAML_BYTES, METADATA_FILE,
                                       parse_metadata_yaml)
-from orient_traj.errors import printable, shown as shown_value
+from orient_traj.errors import printable, shown as shown_value, shown_path
 import yaml
 import zstandard
 
@@ -380,7 +380,7 @@ class _File:
         self._real = real or path
         self._kept = kept or _Kept()
         self._sizes: dict[tuple[int, int], int] = {}
-        self._label = printable(path)
+        self._label = shown_path(path)
         self.truncated = False
         self.header = None
         with open_regular(self._real, self._label) as stream:

@@ -67,7 +67,7 @@ setup(
     entry_points={
         'console_scripts': [
             'orient-traj = orient_traj.cli:main',
-            'orient_traj_node = orient_traj.ros.main:main',
+            'orient_traj_node = orient_traj.ros.main:entry',
         ],
     },
 )

@@ -124,6 +124,7 @@ class OrientTrajNode(parameters.Gate, Node):
         super().__init__(NODE_NAME, **kwargs)
         self._control = threading.Lock()
         self._closing = False
+        self._closed = False  # close() has been called
         self._run_logger = _RunLogger(self)
         try:
             parameters.declare(self, shared)
@@ -205,7 +206,7 @@ class OrientTrajNode(parameters.Gate, Node):
                 try:
                     self.start_run()
                 except Exception as err:  # noqa: B902 - the node runs on; ~/start may retry
-                    self.get_logger().error(f'autostart refused: {refused(err)}')
+                    self._autostart_refused(err)
 
     def _wait_for_plan_server(self):
         # "ready" means ~/plan too (see PlanServer.wait_ready), and a goal is planned at
@@ -446,16 +447,27 @@ class OrientTrajNode(parameters.Gate, Node):
             try:
                 self.start_run()
             except Exception as err:  # noqa: B902 - a clock callback must not raise
-                self.get_logger().error(f'autostart refused: {refused(err)}')
+                self._autostart_refused(err)
 
-    def destroy_node(self):
+    def _autostart_refused(self, err):
+        if self.context.ok():
+            self.get_logger().error(f'autostart refused: {refused(err)}')
+        else:
+            # SIGINT or SIGTERM came while the run was built: no error of the run's.
+            self.get_logger().info('autostart: shut down before the run started')
+
+    def close(self):
         """
-        End the run in progress, then destroy the node.
+        End the run in progress (its bag finished) and the helper processes; once only.
 
         No executor may spin the node any more (see `spinning`); a clock jump or a call of
-        `start_run` from another thread meanwhile starts no new run.
+        `start_run` from another thread meanwhile starts no new run. What is left then is
+        the middleware's part: `destroy_node`.
 
         """
+        if self._closed:
+            return
+        self._closed = True
         self._jump_handle.unregister()
         with self._control:
             self._closing = True
@@ -463,6 +475,10 @@ class OrientTrajNode(parameters.Gate, Node):
         # After the run: a goal being planned finds it ended, and starts none.
         self._follower.close()
         self._plan_server.close()
+
+    def destroy_node(self):
+        """End the node's work (`close`), then destroy the node."""
+        self.close()
         super().destroy_node()
 
     # -- services ---------------------------------------------------------------------

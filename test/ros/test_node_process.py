@@ -5,6 +5,7 @@ import pathlib
 import signal
 import subprocess
 import time
+import warnings
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -22,6 +23,8 @@ import yaml
 
 CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config' / 'default.yaml'
 DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
+# The node's line when it exits without the middleware's teardown (main.Deadline).
+TEARDOWN_CUT = 'the middleware had not ended'
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -56,12 +59,19 @@ def interrupt(process):
         # same).
         where = '\n'.join(waiting_in(process.pid))
         process.kill()
-        pytest.fail(f'the node had not ended 5 s after SIGINT; it waited in:\n{where}')
+        log = process.stderr.read() + process.stdout.read()
+        pytest.fail(f'the node had not ended 5 s after SIGINT; it waited in:\n{where}\n'
+                    f'its log:\n{log[-4000:]}')
     finally:
         if process.poll() is None:
             process.kill()
     elapsed = time.monotonic() - began
     log = process.stderr.read() + process.stdout.read()
+    if TEARDOWN_CUT in log:
+        # The node kept its promise (its run ended, exit 0 in time); the middleware did not
+        # end: where it waited, for whoever looks into Fast DDS's teardown next.
+        warnings.warn("the node exited without the middleware's teardown:\n"
+                      f'{log[log.index(TEARDOWN_CUT):][:6000]}')
     assert status == 0, log
     assert elapsed < 2.0, f'exit took {elapsed:.2f} s'
     assert 'Traceback' not in log, log

@@ -7,8 +7,9 @@ PROG = 'orient-traj node'
 def main(argv=None):
     """Run the node on the arguments after ``node`` (its own and ``--ros-args``)."""
     def node():
-        from orient_traj.ros.main import end, main as node_main
-        # Ends the process as orient_traj_node does (see end).
-        end(node_main(['orient_traj_node'] + list(argv or [])))
+        from orient_traj.ros import ending
+        from orient_traj.ros.main import main as node_main
+        # Ends the process as orient_traj_node does.
+        ending.end(node_main(['orient_traj_node'] + list(argv or [])))
 
     return run(PROG, node)

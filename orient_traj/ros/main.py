@@ -1,14 +1,11 @@
 """``orient_traj_node``: the node's process, from its arguments to its exit status."""
-import atexit
-import faulthandler
 import os
 import sys
 import tempfile
-import threading
 
 import orient_traj as ot
 from orient_traj.errors import clip
-from orient_traj.ros import arguments, middleware, spinning
+from orient_traj.ros import arguments, ending, middleware, spinning
 from orient_traj.ros.compat import RCLError, UnknownROSArgsError
 from orient_traj.ros.node import NODE_NAME, OrientTrajNode
 from orient_traj.ros.parameters import StartupError
@@ -22,11 +19,6 @@ SPIN_CHECK_S = 0.1
 # default is 5 ms): the streaming thread, woken for its next sample, waits at most this
 # for the planner of a goal (README, Following goals).
 SWITCH_INTERVAL_S = 0.0002
-# How long the middleware may take to end once the node's own work has (the run, its bag,
-# the helper processes), s: past it the process ends without it (README, Starting it).
-TEARDOWN_S = 1.0
-# Past this, a teardown that holds Python's lock too is cut by faulthandler (exit status 1).
-TEARDOWN_HARD_S = 1.5
 
 
 def main(args=None):
@@ -90,7 +82,7 @@ def main(args=None):
                 spinning.settle(executor)
             if node is not None:
                 node.close()
-            deadline = Deadline(status, TEARDOWN_S, TEARDOWN_HARD_S)
+            deadline = ending.Deadline(status)
             if node is not None:
                 node.destroy_node()
         except RuntimeError as err:
@@ -102,69 +94,6 @@ def main(args=None):
             if deadline is not None:
                 deadline.cancel()
     return status
-
-
-def entry():
-    """Run `main` as the ``orient_traj_node`` program: its status is the process's."""
-    end(main())
-
-
-def end(status):
-    """
-    End the process with `status` now, without the interpreter's teardown of its objects.
-
-    Everything of the node has ended by then (the run, its bag, the helper processes,
-    rclpy), and exit handlers run as at any exit. What the interpreter would still do is
-    collect rclpy's objects of a middleware that is shut down: Fast DDS has hung there
-    (all threads waiting on locks), and no process should outlive its SIGINT for that.
-    """
-    with Deadline(status, TEARDOWN_S, TEARDOWN_HARD_S):
-        atexit._run_exitfuncs()
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass  # a closed or broken stream: nothing more can be said there
-    os._exit(status)
-
-
-class Deadline:
-    """
-    End the process with `status` if `cancel` is not called within `seconds`.
-
-    A thread of its own says so on stderr with where every thread waits, then exits. If
-    Python's lock is never free for it, faulthandler's own thread, which needs no lock,
-    does the same after `hard_seconds` with exit status 1.
-    """
-
-    def __init__(self, status, seconds, hard_seconds):
-        self._status, self._seconds = status, seconds
-        self._cancelled = threading.Event()
-        faulthandler.dump_traceback_later(hard_seconds, exit=True)
-        threading.Thread(target=self._watch, name='orient_traj teardown', daemon=True).start()
-
-    def _watch(self):
-        if self._cancelled.wait(self._seconds):
-            return
-        try:
-            # Straight to the file: the thread that hangs may hold sys.stderr's lock.
-            os.write(2, f'orient_traj_node: the middleware had not ended {self._seconds:g} s '
-                        'after the node: exiting without it; where each thread waited:\n'
-                        .encode())
-            faulthandler.dump_traceback(file=2, all_threads=True)
-        finally:
-            os._exit(self._status)
-
-    def cancel(self):
-        """Say the teardown has ended: nothing happens."""
-        self._cancelled.set()
-        faulthandler.cancel_dump_traceback_later()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.cancel()
 
 
 def _init(argv):
@@ -184,6 +113,11 @@ def _init(argv):
             os.close(saved)
         said.seek(0)
         os.write(2, said.read())
+
+
+def entry():
+    """Run `main` as the ``orient_traj_node`` program: its status is the process's."""
+    ending.end(main())
 
 
 if __name__ == '__main__':

@@ -20,7 +20,7 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import orient_traj as ot
 from orient_traj.errors import fail
-from orient_traj.ros import messages, parameters, realtime
+from orient_traj.ros import ending, messages, parameters, realtime
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -252,3 +252,4 @@ def _serve(conn, values, service_name, node_name, namespace, use_sim_time):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+        ending.end(0)  # as the node's process ends (see ending)

@@ -16,7 +16,7 @@ def python(code, timeout=20):
 def test_a_teardown_that_waits_on_a_lock_is_cut_with_where_each_thread_waited():
     status, out, took = python("""
         import threading
-        from orient_traj.ros.main import Deadline
+        from orient_traj.ros.ending import Deadline
         Deadline(0, 0.3, 10.0)
         threading.Event().wait()  # a teardown that never ends, Python's lock free
     """)
@@ -36,7 +36,7 @@ def test_a_teardown_that_holds_pythons_lock_is_cut_by_faulthandler_with_status_1
     # own thread can act.
     status, out, took = python("""
         import re
-        from orient_traj.ros.main import Deadline
+        from orient_traj.ros.ending import Deadline
         Deadline(0, 0.2, 0.6)
         re.match(r'(a+)+$', 'a' * 60 + 'b')
     """)
@@ -49,7 +49,7 @@ def test_a_teardown_that_holds_pythons_lock_is_cut_by_faulthandler_with_status_1
 def test_a_cancelled_deadline_does_nothing():
     status, out, _ = python("""
         import time
-        from orient_traj.ros.main import Deadline
+        from orient_traj.ros.ending import Deadline
         Deadline(0, 0.2, 0.4).cancel()
         with Deadline(0, 0.2, 0.4):
             pass
@@ -62,7 +62,7 @@ def test_a_cancelled_deadline_does_nothing():
 def test_end_runs_exit_handlers_and_exits_without_the_interpreters_teardown():
     status, out, _ = python("""
         import atexit
-        from orient_traj.ros.main import end
+        from orient_traj.ros.ending import end
 
         class Collected:
             def __del__(self):

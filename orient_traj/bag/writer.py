@@ -434,7 +434,12 @@ class BagWriter:
 
 
 @atexit.register
-def _close_open_writers():
-    # A caller that forgets close() (or exits through an exception) still gets a whole file.
+def close_open_writers() -> None:
+    """
+    Close every writer still open, each as `BagWriter.close` does.
+
+    Called at exit too: a caller that forgets close() (or exits through an exception)
+    still gets a whole file.
+    """
     for writer in list(_OPEN_WRITERS):
         writer.close()

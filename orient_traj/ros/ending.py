@@ -12,6 +12,8 @@ import os
 import sys
 import threading
 
+from orient_traj.bag import writer
+
 # How long the middleware may take to end once the node's own work has (the run, its bag,
 # the helper processes), s: past it the process ends without it (README, Starting it).
 TEARDOWN_S = 1.0
@@ -29,6 +31,9 @@ def end(status):
     has hung there (all threads waiting on locks), and no process should outlive its
     SIGINT for that.
     """
+    # Bags first, as long as they take (each has its own timeout): the deadline is for the
+    # rest.
+    writer.close_open_writers()
     with Deadline(status):
         atexit._run_exitfuncs()
         for stream in (sys.stdout, sys.stderr):
@@ -51,7 +56,7 @@ class Deadline:
     def __init__(self, status, seconds=TEARDOWN_S, hard_seconds=TEARDOWN_HARD_S):
         self._status, self._seconds = status, seconds
         self._cancelled = threading.Event()
-        faulthandler.dump_traceback_later(hard_seconds, exit=True)
+        faulthandler.dump_traceback_later(hard_seconds, exit=True, file=2)
         threading.Thread(target=self._watch, name='orient_traj teardown', daemon=True).start()
 
     def _watch(self):
@@ -59,9 +64,8 @@ class Deadline:
             return
         try:
             # Straight to the file: the thread that hangs may hold sys.stderr's lock.
-            os.write(2, f'orient_traj_node: the middleware had not ended {self._seconds:g} s '
-                        'after the node: exiting without it; where each thread waited:\n'
-                        .encode())
+            os.write(2, f'orient_traj: the process had not ended {self._seconds:g} s after '
+                        'its work: exiting now; where each thread waited:\n'.encode())
             faulthandler.dump_traceback(file=2, all_threads=True)
         finally:
             os._exit(self._status)

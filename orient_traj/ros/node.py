@@ -472,6 +472,9 @@ class OrientTrajNode(parameters.Gate, Node):
         with self._control:
             self._closing = True
             self._end_run('shut down')
+            # Its run closed it; a run that failed to start may not have.
+            if self._recorder is not None:
+                self._recorder.close()
         # After the run: a goal being planned finds it ended, and starts none.
         self._follower.close()
         self._plan_server.close()

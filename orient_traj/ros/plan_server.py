@@ -252,4 +252,5 @@ def _serve(conn, values, service_name, node_name, namespace, use_sim_time):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        ending.end(0)  # as the node's process ends (see ending)
+    # As the node's process ends (see ending); an error above is multiprocessing's to report.
+    ending.end(0)

@@ -23,8 +23,8 @@ import yaml
 
 CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config' / 'default.yaml'
 DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
-# The node's line when it exits without the middleware's teardown (main.Deadline).
-TEARDOWN_CUT = 'the middleware had not ended'
+# The node's line when it exits without the end of its teardown (ending.Deadline).
+TEARDOWN_CUT = 'the process had not ended'
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -70,7 +70,7 @@ def interrupt(process):
     if TEARDOWN_CUT in log:
         # The node kept its promise (its run ended, exit 0 in time); the middleware did not
         # end: where it waited, for whoever looks into Fast DDS's teardown next.
-        warnings.warn("the node exited without the middleware's teardown:\n"
+        warnings.warn('the node exited before its teardown had ended:\n'
                       f'{log[log.index(TEARDOWN_CUT):][:6000]}')
     assert status == 0, log
     assert elapsed < 2.0, f'exit took {elapsed:.2f} s'

@@ -287,6 +287,50 @@ def test_sigint_and_sigterm_mid_run_finish_the_bag_and_exit_0(tmp_path, listener
         assert received[topic] and slice_of(received[topic], raw[topic]), topic
 
 
+# The node's program with a middleware teardown that never ends: rclpy shuts down, then
+# try_shutdown waits for ever (as Fast DDS has, every thread on a lock).
+HUNG_TEARDOWN = """
+import sys, threading
+import rclpy
+shut_down = rclpy.try_shutdown
+def hang(*args, **kwargs):
+    shut_down(*args, **kwargs)
+    threading.Event().wait()
+rclpy.try_shutdown = hang
+from orient_traj.ros import main
+sys.argv[0] = 'orient_traj_node'
+main.entry()
+"""
+
+
+def test_a_teardown_that_hangs_after_sigint_still_ends_the_process_and_the_bag_is_whole(
+        tmp_path, listener):
+    process = subprocess.Popen(
+        [sys.executable, '-c', HUNG_TEARDOWN, '--ros-args', '-p', f'record_dir:={tmp_path}',
+         '-p', 'autostart:=true', '-p', 'mode:=loop', '-p', 'rate:=500.0', '-p',
+         'duration:=1.0'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        listener.wait_for_publishers()
+        wait(lambda: len(listener.raw['pose']) >= 200, '200 poses')
+    finally:
+        began = time.monotonic()
+        status, log = end(process, signal.SIGINT)
+        took = time.monotonic() - began
+    assert status == 0, log
+    # The run, its bag and the helpers end first (well under 1 s here); then the 1 s.
+    assert 1.0 < took < 3.0, log
+    cut = log.index('orient_traj: the process had not ended 1 s after its work: exiting now; '
+                    'where each thread waited:\n')
+    # faulthandler's stacks, the hung call among them.
+    assert '", line 7 in hang\n' in log[cut:], log
+    assert 'Traceback' not in log
+    bag, = bags(tmp_path)
+    check_bag(bag, {'mode': 'loop', 'rate': 500.0, 'autostart': True})
+    total = metadata_yaml(bag)['message_count']
+    assert f'run 1 recorded {total} messages in {bag}' in log
+    assert log.index('run 1 shut down') < cut
+
+
 def test_sigkill_mid_run_leaves_the_chunks_and_reindex_recovers_them(tmp_path, listener):
     process = launch('-p', f'record_dir:={tmp_path}', '-p', 'autostart:=true', '-p',
                      'mode:=loop', '-p', 'rate:=1000.0', '-p', 'duration:=1.0')

@@ -23,8 +23,8 @@ def test_a_teardown_that_waits_on_a_lock_is_cut_with_where_each_thread_waited():
     assert status == 0, out
     assert out.count('\n') >= 2, out
     first = out.splitlines()[0]
-    assert first == ('orient_traj_node: the middleware had not ended 0.3 s after the node: '
-                     'exiting without it; where each thread waited:'), out
+    assert first == ('orient_traj: the process had not ended 0.3 s after its work: exiting '
+                     'now; where each thread waited:'), out
     # faulthandler's stacks: the main thread's wait, at this line of the program.
     assert 'line 5 in <module>' in out, out
     assert 'Traceback' not in out

@@ -263,9 +263,27 @@ def parse_keys(start, goal, waypoints=(), orthonormalize=False):
     if len(waypoints) > MAX_WAYPOINTS:
         fail('waypoints', f'at most {MAX_WAYPOINTS} waypoints', f'got {len(waypoints)}')
     keys = [_key(start, 'start', orthonormalize)]
-    keys += [_key(w, f'waypoints[{i}]', orthonormalize) for i, w in enumerate(waypoints)]
+    rows = _quaternion_rows(waypoints)
+    if rows is None:
+        keys += [_key(w, f'waypoints[{i}]', orthonormalize) for i, w in enumerate(waypoints)]
+    else:
+        # Checked and normalised at once, with the same messages as one by one.
+        keys += [Orientation(_QUATERNION, q, q, np.zeros(3), 0.0)
+                 for q in to_quaternion(_QUATERNION, rows, name='waypoints')]
     keys.append(_key(goal, 'goal', orthonormalize))
     return keys
+
+
+def _quaternion_rows(waypoints):
+    """Waypoints that are float quaternions already, as one (K, 4) array; else None."""
+    if type(waypoints) is np.ndarray:
+        if waypoints.dtype == np.float64 and waypoints.ndim == 2 and waypoints.shape[1] == 4:
+            return waypoints
+        return None
+    if len(waypoints) > 1 and all(type(w) is np.ndarray and w.dtype == np.float64
+                                  and w.shape == (4,) for w in waypoints):
+        return np.stack(waypoints)
+    return None
 
 
 def _euler_sequence(keys, euler_seq):

@@ -9,6 +9,7 @@ import warnings
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import orient_traj as ot
+from orient_traj.trajectory import parse_keys
 import pytest
 import quaternion  # numpy-quaternion: w, x, y, z order
 from scipy.spatial.transform import Rotation
@@ -545,6 +546,45 @@ def test_waypoints_as_an_array_or_a_mixed_list_are_planned():
     by_list = plan(IDENTITY, R1, waypoints=[rows[0], 'quaternion(0, 0, 0.4, 0.9165)'],
                    samples=9)
     np.testing.assert_allclose(by_array.keys, by_list.keys, atol=1e-15)
+
+
+def _waypoint_forms(rows):
+    """Write the same waypoints as an array, a list of arrays, lists of numbers and text."""
+    return {'array': rows, 'arrays': list(rows), 'lists': [list(r) for r in rows],
+            'text': [f'quaternion({", ".join(repr(float(x)) for x in r)})' for r in rows]}
+
+
+def test_quaternion_waypoints_in_one_array_are_the_keys_they_are_one_by_one():
+    # Arrays of float quaternions are checked at once; numbers and text one by one.
+    rows = Rotation.random(300, random_state=8).as_quat()
+    rows[::7] *= 1.004  # within the unit-norm tolerance: normalised
+    keys = {form: parse_keys(IDENTITY, R1, waypoints)
+            for form, waypoints in _waypoint_forms(rows).items()}
+    expected = rows / np.linalg.norm(rows, axis=1)[:, None]
+    for form, parsed in keys.items():
+        assert len(parsed) == len(rows) + 2
+        got = np.array([k.quaternion for k in parsed[1:-1]])
+        np.testing.assert_allclose(got, expected, atol=2e-16, err_msg=form)
+        assert all(k.position.shape == (3,) and not k.position.any() and k.moved == 0
+                   for k in parsed)
+    np.testing.assert_array_equal(
+        [k.quaternion for k in keys['array']], [k.quaternion for k in keys['lists']])
+
+
+@pytest.mark.parametrize('bad', [[0, 0, 0, 2.0], [0, 0, 0, 0.0], [np.nan, 0, 0, 1],
+                                 [0, np.inf, 0, 1], [1e308, 1e308, 0, 0]])
+def test_a_bad_row_of_quaternion_waypoints_is_named_alike_in_every_form(bad):
+    rows = Rotation.random(6, random_state=9).as_quat()
+    rows[4] = bad
+    said = set()
+    for form, waypoints in _waypoint_forms(rows).items():
+        if form == 'text' and not np.isfinite(bad).all():
+            continue  # text has no nan or inf
+        with pytest.raises(ot.OrientationError) as info:
+            parse_keys(IDENTITY, R1, waypoints)
+        said.add(str(info.value))
+    text, = said
+    assert text.startswith('waypoints[4]: '), text
 
 
 @pytest.mark.parametrize('kwargs,name', [

@@ -12,14 +12,13 @@ only, and the values the reader and ``info --reindex`` use checked; a file that 
 (yet) such a document gives None, so the reader falls back to the ``.mcap`` files it finds.
 
 """
-import contextlib
 import os
 import re
-import tempfile
 from typing import Any, Sequence
 
 from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
+from orient_traj.files import replace_text
 import yaml
 
 #: The rosbag2 metadata version written (rosbag2_storage/bag_metadata.hpp, Jazzy).
@@ -215,20 +214,8 @@ def write_metadata_yaml(bag_dir: str, metadata: dict[str, Any]) -> None:
         As :func:`bag_metadata` returns.
 
     """
-    path = os.path.join(bag_dir, METADATA_FILE)
-    # A fresh name made with O_EXCL: a link planted in the bag under a fixed temporary name
-    # would otherwise be written through.
-    descriptor, temporary = tempfile.mkstemp(prefix=METADATA_FILE + '.', suffix='.tmp',
-                                             dir=bag_dir)
-    try:
-        os.fchmod(descriptor, 0o644)
-        with open(descriptor, 'w', encoding='utf-8') as stream:
-            stream.write(dump_yaml({'rosbag2_bagfile_information': metadata}))
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temporary)
-        raise
+    replace_text(os.path.join(bag_dir, METADATA_FILE),
+                 dump_yaml({'rosbag2_bagfile_information': metadata}), 0o644)
 
 
 def _check_values(info: dict[str, Any], yaml_path: str) -> None:

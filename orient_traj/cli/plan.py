@@ -2,11 +2,11 @@
 import os
 import stat
 import sys
-import tempfile
 
 from orient_traj.cli.common import (
     add_plan_options, CommandFailed, OneLineParser, plan_options, run)
 from orient_traj.errors import shown_path
+from orient_traj.files import replace_text
 
 PROG = 'orient-traj plan'
 
@@ -54,21 +54,10 @@ def _write_whole(path, text):
                                     not stat.S_ISREG(os.stat(path).st_mode)):
             with open(path, 'w', encoding='utf-8') as stream:
                 stream.write(text)
-            return
-        fd, part = tempfile.mkstemp(prefix='.orient_traj_', suffix='.part',
-                                    dir=os.path.dirname(os.path.abspath(path)))
+        else:
+            # The plan gets the permissions open() would have given it.
+            umask = os.umask(0)
+            os.umask(umask)
+            replace_text(path, text, 0o666 & ~umask)
     except OSError as err:
         raise CommandFailed(f'{cannot}: {err.strerror or err}') from err
-    try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as stream:
-            stream.write(text)
-        # mkstemp's file is private (0600); the plan gets what open() would have given it.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(part, 0o666 & ~umask)
-        os.replace(part, path)
-    except OSError as err:
-        raise CommandFailed(f'{cannot}: {err.strerror or err}') from err
-    finally:
-        if os.path.exists(part):
-            os.unlink(part)

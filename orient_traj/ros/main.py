@@ -56,8 +56,9 @@ def main(args=None):
         # Said with the node's start, so that a refused start stays one line.
         node = OrientTrajNode(shared, said=[said] if said else [])
         if not rclpy.ok():
-            return status  # a signal came while the node started (and its executor would
-            # fail to be made, with a traceback of rclpy's from its __del__)
+            # A signal came while the node started: its executor would fail to be made,
+            # with a traceback of rclpy's from its __del__.
+            return status
         executor = MultiThreadedExecutor(num_threads=3)
         executor.add_node(node)
         # Not executor.spin(): a SIGINT/SIGTERM that shuts the context down while the

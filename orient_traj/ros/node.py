@@ -124,7 +124,6 @@ class OrientTrajNode(parameters.Gate, Node):
         super().__init__(NODE_NAME, **kwargs)
         self._control = threading.Lock()
         self._closing = False
-        self._closed = False  # close() has been called
         self._run_logger = _RunLogger(self)
         try:
             parameters.declare(self, shared)
@@ -465,9 +464,8 @@ class OrientTrajNode(parameters.Gate, Node):
         the middleware's part: `destroy_node`.
 
         """
-        if self._closed:
+        if self._closing:
             return
-        self._closed = True
         self._jump_handle.unregister()
         with self._control:
             self._closing = True

@@ -8,7 +8,7 @@
 # latency from the bag's orient_traj.retarget.<n> records (node side) and from here (goal
 # published -> the first sample of its plan received), goals followed vs sent, and the
 # largest per-sample change of omega and of alpha (finite difference) against the limits.
-#     .venv/bin/python bench/retarget.py [--seconds 10] [--interval 0.1] [--seed 7]
+#     .venv/bin/python bench/retarget.py [--seconds 10] [--interval 0.1] [--seed 7] [--log F]
 import argparse
 import gc
 import glob
@@ -400,6 +400,7 @@ def main():
     parser.add_argument('--seconds', type=float, default=10.0, help='measured window, s')
     parser.add_argument('--interval', type=float, default=0.1, help='between goals, s')
     parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--log', help='write the log of the node given goals to this file')
     options = parser.parse_args()
     count = int(round(options.seconds / options.interval))
     goals = random_goals(count, options.seed)
@@ -493,6 +494,9 @@ def main():
             print(f'  {line}')
     for line in [line for line in followed['log'] if ' follows ' in line][:2]:
         print(f'  e.g. {line}')
+    if options.log:
+        with open(options.log, 'w', encoding='utf-8') as out:
+            out.write('\n'.join(followed['log']) + '\n')
     for problem in retargets['problems'][:3]:
         print(f'  bad record: {problem}')
     return 0

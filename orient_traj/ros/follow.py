@@ -64,6 +64,10 @@ CYCLE_POLL_S = 0.05
 # How long the node waits for its planner process to answer, s (it answers in a few ms;
 # at its start, once it has imported numpy).
 PLANNER_TIMEOUT_S = 20.0
+# ~/path and ~/markers of followed plans go out at most this often, s: each time those of
+# the plan followed then. Each is of thousands of poses, into the bag too, and goals at
+# 10 Hz replace their plans long before they end.
+PATH_PERIOD_S = 0.25
 
 
 def goal_of(msg, frame_id):
@@ -176,6 +180,10 @@ class Remote:
             self._local = Replan(orientation, velocity, acceleration, goal, rate,
                                  duration=self.duration)
         return self._local
+
+    def prepare(self):
+        """Plan the rest here now, so that the streaming thread need not (no sampling)."""
+        self._replan()
 
     def sample(self, first, stop):
         """Return samples ``first`` to ``stop - 1`` as `Replan.sample` does."""
@@ -328,6 +336,10 @@ class Follower:
         self._recent = []
         # How long the last loop or pingpong cycle took to make, s.
         self._cycle_s = 0.0
+        # The plan whose ~/path is to go out once PATH_PERIOD_S has passed since the last
+        # went out (monotonic s): (run, sample, plan, rows, position), or None.
+        self._path_due = None
+        self._path_sent = -math.inf
         self._planner = Planner()
         #: Goals replaced by a newer one before they were planned.
         self.superseded = 0
@@ -369,8 +381,9 @@ class Follower:
     def _loop(self):
         while True:
             # A request stored while the wake was cleared (see _cycle) is taken at once.
-            if not self._pending() and not self._closed:
-                self._wake.wait()
+            while not self._pending() and not self._closed:
+                if self._wake.wait(self._publish_path()):
+                    break
             self._wake.clear()
             if self._closed:
                 request = self._take()
@@ -540,10 +553,11 @@ class Follower:
                     f'state could keep the limits, {waited_ms:.1f} ms after the goal arrived'))
         node.get_logger().info(message)
         node.followed(request.goal)
+        # The rest of the plan made here, not on the streaming thread once it gets there.
+        replan.prepare()
+        self._path_due = (run, k, replan, rows, position)
         if not self._pending():
-            _, quats, _, _, _ = replan.fill()
-            stamps = run.schedule.stamp(np.arange(k, k + replan.count))
-            node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats, stamps)
+            self._publish_path()
         if run.values['mode'] != 'once' and not self._pending():
             request.finish(True, message)
             try:
@@ -552,6 +566,31 @@ class Follower:
                 node.get_logger().error(f'run {run.number} holds the goal: its '
                                         f'{run.values["mode"]} cycle failed: {refused(err)}')
         return message
+
+    def _publish_path(self):
+        """
+        Publish ``~/path`` and ``~/markers`` of the plan due, if it is time (`PATH_PERIOD_S`).
+
+        Returns the seconds until it is, None if no plan is due (none, or its publication
+        is done). A plan the run no longer follows (a newer goal's has replaced it) is
+        dropped.
+        """
+        due = self._path_due
+        if due is None:
+            return None
+        wait = self._path_sent + PATH_PERIOD_S - time.monotonic()
+        if wait > 0:
+            return wait
+        self._path_due = None
+        run, k, replan, rows, position = due
+        head = run.program.head
+        if run is not self._node._run or not head or head[0] is not rows:
+            return None
+        _, quats, _, _, _ = replan.fill()
+        stamps = run.schedule.stamp(np.arange(k, k + replan.count))
+        self._node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats, stamps)
+        self._path_sent = time.monotonic()
+        return None
 
     def _cycle(self, run, k, splice, values, goal):
         """
@@ -569,7 +608,7 @@ class Follower:
             self._wake.clear()
             if self._pending() or self._closed or run.end is not None:
                 return
-            self._wake.wait(CYCLE_POLL_S)
+            self._wake.wait(min(CYCLE_POLL_S, self._publish_path() or CYCLE_POLL_S))
         if self._pending() or self._closed:
             return
         began = time.monotonic()

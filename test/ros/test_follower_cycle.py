@@ -44,6 +44,7 @@ def _follower(run):
     follower._closed = False
     follower._request = None
     follower._cycle_s = 0.0
+    follower._path_due = None
     follower._node = _Node(run)
     return follower
 

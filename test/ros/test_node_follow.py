@@ -9,9 +9,11 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 from orient_traj.bag.reader import BagReader
+from orient_traj.ros.follow import PATH_PERIOD_S
 from orient_traj.text import parse_spec
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -61,13 +63,18 @@ class Process:
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         self.client = client
-        self.poses, self.twists, self.diagnostics = [], [], []
+        self.poses, self.twists, self.diagnostics, self.paths = [], [], [], []
         client.create_subscription(PoseStamped, '/orient_traj/pose',
                                    lambda m: self.poses.append(m), DEEP, raw=True)
         client.create_subscription(TwistStamped, '/orient_traj/twist',
                                    lambda m: self.twists.append(m), DEEP, raw=True)
         client.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
                                    DEEP)
+        # Every ~/path as it comes (its time of arrival, its bytes): volatile, so only those
+        # published from now on.
+        client.create_subscription(Path, '/orient_traj/path',
+                                   lambda m: self.paths.append((time.monotonic(), m)), DEEP,
+                                   raw=True)
         self.goals = client.create_publisher(PoseStamped, '/orient_traj/goal', 10)
         wait(lambda: self.goals.get_subscription_count() > 0, 'the ~/goal subscription')
         self.values(['goal'])
@@ -334,6 +341,40 @@ def test_goals_at_100_hz_keep_the_stream_continuous(fresh):
     assert len(node.said(rf'run {number} follows', since)) >= 2
     assert_continuous(stamps, q, w)
     assert_ends_at(q, w, goals[-1])
+
+
+def test_goals_at_100_hz_give_a_path_a_few_times_a_second_the_last_the_plan_streamed(fresh):
+    """~/path at most every PATH_PERIOD_S while goals come; the last is what then streamed."""
+    node = fresh
+    since = node.mark()
+    assert node.start().success
+    node.stream(MID_RUN)
+    paths = len(node.paths)
+    goals = [unit([1.0, np.sin(a), np.cos(a)], 0.8 + 0.4 * np.cos(2 * a))
+             for a in np.linspace(0.0, 3.0, 100)]
+    began = time.monotonic()
+    for k, goal in enumerate(goals):
+        time.sleep(max(0.0, began + 0.01 * k - time.monotonic()))
+        node.goal(goal)
+    sent = time.monotonic()
+    number = node.completed(since)
+    stamps, q, w = node.stream()
+    arrived = node.paths[paths:]
+    switches = len(node.said(rf'run {number} follows', since))
+    # One at the first switch, then one each period at most until the last plan's.
+    assert 1 <= len(arrived) <= 2 + (sent - began) / PATH_PERIOD_S, (len(arrived), switches)
+    times = [t for t, _ in arrived]
+    assert all(b - a >= PATH_PERIOD_S * 0.8 for a, b in zip(times, times[1:])), np.diff(times)
+    last = deserialize_message(arrived[-1][1], Path)
+    path_stamps = np.array([p.header.stamp.sec * 10**9 + p.header.stamp.nanosec
+                            for p in last.poses], dtype=np.int64)
+    path_q = np.array([[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                        p.pose.orientation.w] for p in last.poses])
+    # The plan the run ended with, pose for pose: the stream from where it began.
+    first = int(np.searchsorted(stamps, path_stamps[0]))
+    np.testing.assert_array_equal(path_stamps, stamps[first:])
+    np.testing.assert_allclose(path_q, q[first:], atol=1e-12)
+    assert same_rotation(path_q[-1], goals[-1])
 
 
 @pytest.mark.parametrize('mode', ['pingpong', 'loop'])

@@ -6,9 +6,10 @@ the newest first: a ``spline`` (`orient_traj.follow.Replan`) from the state of a
 stream has not reached yet, k, to the goal at rest, within the node's limits, on the same
 stamp grid. It is offered to the run from sample k on (`Streamer.propose`); the streaming
 thread takes it before it publishes sample k, or refuses it if k is gone, and the planner
-tries again from a later sample. Then the plan is sampled whole, ``~/path`` and
-``~/markers`` are published again, the switch is logged and recorded, and a ``loop`` or
-``pingpong`` run gets its cycle with the new goal as the far end.
+tries again from a later sample. Then the switch is logged and recorded, ``~/path`` and
+``~/markers`` are published again (at most every `PATH_PERIOD_S`: those of the plan
+followed then), and a ``loop`` or ``pingpong`` run gets its cycle with the new goal as the
+far end.
 """
 import functools
 import math
@@ -28,8 +29,8 @@ from orient_traj.text import format_orientation
 
 NS_PER_S = messages.NS_PER_S
 # Messages made at once of a followed plan: its first ones are needed within a sample. The
-# chunks after them grow to SPLICE_MOST (see messages.Serialized): before the plan is
-# sampled whole (a newer goal came first), the streaming thread samples each chunk itself.
+# chunks after them grow to SPLICE_MOST (see messages.Serialized): unless the plan has been
+# sampled whole (for its ~/path), the streaming thread samples each chunk itself.
 SPLICE_CHUNK = 16
 SPLICE_MOST = 256
 # How far off unit a goal's quaternion may be.
@@ -66,8 +67,11 @@ CYCLE_POLL_S = 0.05
 PLANNER_TIMEOUT_S = 20.0
 # ~/path and ~/markers of followed plans go out at most this often, s: each time those of
 # the plan followed then. Each is of thousands of poses, into the bag too, and goals at
-# 10 Hz replace their plans long before they end.
+# 10 Hz replace their plans long before they end. A plan that would end first, while its
+# bag is still open, goes out this long (s) before its end instead; on a simulated clock,
+# at once (that clock may run faster than the wait).
 PATH_PERIOD_S = 0.25
+PATH_BEFORE_END_S = 0.05
 
 
 def goal_of(msg, frame_id):
@@ -553,8 +557,9 @@ class Follower:
                     f'state could keep the limits, {waited_ms:.1f} ms after the goal arrived'))
         node.get_logger().info(message)
         node.followed(request.goal)
-        # The rest of the plan made here, not on the streaming thread once it gets there.
-        replan.prepare()
+        if not self._pending():
+            # The rest of the plan made here, not on the streaming thread once it gets there.
+            replan.prepare()
         self._path_due = (run, k, replan, rows, position)
         if not self._pending():
             self._publish_path()
@@ -567,29 +572,43 @@ class Follower:
                                         f'{run.values["mode"]} cycle failed: {refused(err)}')
         return message
 
-    def _publish_path(self):
+    def _publish_path(self, force=False):
         """
         Publish ``~/path`` and ``~/markers`` of the plan due, if it is time (`PATH_PERIOD_S`).
 
         Returns the seconds until it is, None if no plan is due (none, or its publication
-        is done). A plan the run no longer follows (a newer goal's has replaced it) is
-        dropped.
+        is done). A plan the run no longer follows (a newer goal's has replaced it, or a new
+        run has started) is dropped. `force`: now, however soon after the last. Never
+        raises: a failure is logged (unless the node is shutting down), the goal followed.
         """
         due = self._path_due
         if due is None:
             return None
-        wait = self._path_sent + PATH_PERIOD_S - time.monotonic()
-        if wait > 0:
-            return wait
-        self._path_due = None
         run, k, replan, rows, position = due
-        head = run.program.head
-        if run is not self._node._run or not head or head[0] is not rows:
-            return None
-        _, quats, _, _, _ = replan.fill()
-        stamps = run.schedule.stamp(np.arange(k, k + replan.count))
-        self._node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats, stamps)
-        self._path_sent = time.monotonic()
+        node = self._node
+        clock = node.get_clock()
+        wait = self._path_sent + PATH_PERIOD_S - time.monotonic()
+        if wait > 0 and not force and not clock.ros_time_is_active:
+            # Before the plan's end, while its bag (of a once run) still records.
+            left = (run.schedule.stamp(k + replan.count - 1) - clock.now().nanoseconds) / NS_PER_S
+            wait = min(wait, left - PATH_BEFORE_END_S)
+            if wait > 0:
+                return wait
+        self._path_due = None
+        try:
+            _, quats, _, _, _ = replan.fill()
+            stamps = run.schedule.stamp(np.arange(k, k + replan.count))
+            # Under the lock of runs started and stopped: not over a newer run's path.
+            with node._control:
+                head = run.program.head
+                if run is node._run and head and head[0] is rows and not self._closed:
+                    node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats,
+                                      stamps)
+                    self._path_sent = time.monotonic()
+        except Exception as err:  # noqa: B902 - the goal is followed all the same
+            if node.context.ok() and not self._closed:
+                node.get_logger().error(f'run {run.number}: ~/path of the plan followed not '
+                                        f'published: {refused(err)}')
         return None
 
     def _cycle(self, run, k, splice, values, goal):
@@ -611,6 +630,8 @@ class Follower:
             self._wake.wait(min(CYCLE_POLL_S, self._publish_path() or CYCLE_POLL_S))
         if self._pending() or self._closed:
             return
+        # Before the wait for the cycle to be taken, which publishes nothing.
+        self._publish_path(force=True)
         began = time.monotonic()
         forward, backward = node.cycle_rows(values, goal)
         self._cycle_s = time.monotonic() - began

@@ -1,8 +1,10 @@
-"""When the follower makes a loop or pingpong cycle after a followed plan: late, and idly."""
+"""What the follower does after a switch, and when: a loop or pingpong cycle, a plan's ~/path."""
 import threading
 import time
+import types
 
-from orient_traj.ros import follow
+import numpy as np
+from orient_traj.ros import follow, messages
 import pytest
 
 
@@ -99,3 +101,91 @@ def test_a_newer_goal_ends_the_wait_and_no_cycle_is_made():
     assert time.monotonic() - began < 0.1 + 2 * follow.CYCLE_POLL_S
     assert follower._node.made_at is None
     run.end = 'stopped'
+
+
+class _Clock:
+    ros_time_is_active = False
+
+    def now(self):
+        return types.SimpleNamespace(nanoseconds=time.monotonic_ns())
+
+
+class _PathNode:
+    """What `_publish_path` uses of a node: its clock, its run, the lock, the publication."""
+
+    def __init__(self, run, fails=False, online=True):
+        self._run = run
+        self._control = threading.Lock()
+        self.published = []
+        self.errors = []
+        self._fails = fails
+        self.context = types.SimpleNamespace(ok=lambda: online)
+
+    def get_clock(self):
+        return _Clock()
+
+    def get_logger(self):
+        return types.SimpleNamespace(error=self.errors.append)
+
+    def publish_plan(self, positions, quaternions, stamps):
+        if self._fails:
+            raise RuntimeError('publisher context is invalid')
+        self.published.append((len(quaternions), stamps[0], stamps[-1]))
+
+
+def _path_follower(seconds_left, fails=False, online=True, rate=100.0):
+    """Return a follower with a plan due whose last sample is `seconds_left` s from now."""
+    count = 50
+    start_ns = time.monotonic_ns() + round(seconds_left * 1e9) - round((count - 1) / rate * 1e9)
+    rows = {'pose': [None] * count}
+    run = types.SimpleNamespace(number=1, schedule=messages.Schedule(start_ns, rate),
+                                program=types.SimpleNamespace(head=(rows,)))
+    quats = np.tile([0.0, 0.0, 0.0, 1.0], (count, 1))
+    replan = types.SimpleNamespace(count=count, fill=lambda: (None, quats, None, None, None))
+    follower = _follower(run)
+    follower._node = _PathNode(run, fails, online)
+    follower._path_due = (run, 0, replan, rows, np.zeros(3))
+    follower._path_sent = time.monotonic()
+    return follower, run
+
+
+def test_a_followed_plan_goes_out_a_period_after_the_last_path_then_once():
+    follower, run = _path_follower(seconds_left=5.0)
+    wait = follower._publish_path()
+    assert follow.PATH_PERIOD_S * 0.9 < wait <= follow.PATH_PERIOD_S
+    assert not follower._node.published
+    follower._path_sent -= follow.PATH_PERIOD_S
+    assert follower._publish_path() is None
+    assert follower._node.published == [(50, run.schedule.stamp(0), run.schedule.stamp(49))]
+    assert follower._publish_path() is None and len(follower._node.published) == 1
+
+
+def test_a_plan_ending_before_the_period_goes_out_before_its_end():
+    # A short once run's last plan: its bag closes with its last sample.
+    follower, _ = _path_follower(seconds_left=0.1)
+    wait = follower._publish_path()
+    assert 0.0 < wait <= 0.1 - follow.PATH_BEFORE_END_S
+    follower, _ = _path_follower(seconds_left=0.02)
+    assert follower._publish_path() is None and len(follower._node.published) == 1
+
+
+def test_a_plan_no_longer_followed_is_dropped():
+    for replaced in ('plan', 'run'):
+        follower, run = _path_follower(seconds_left=5.0)
+        follower._path_sent -= follow.PATH_PERIOD_S
+        if replaced == 'plan':
+            run.program = types.SimpleNamespace(head=({'pose': [None] * 50},))
+        else:
+            follower._node._run = types.SimpleNamespace()
+        assert follower._publish_path() is None
+        assert not follower._node.published and follower._path_due is None
+
+
+def test_a_failed_publication_is_logged_and_never_raised():
+    # The planner thread must outlive it (a node shutting down, say).
+    for online, said in ((True, 1), (False, 0)):
+        follower, _ = _path_follower(seconds_left=5.0, fails=True, online=online)
+        assert follower._publish_path(force=True) is None
+        assert len(follower._node.errors) == said
+        assert all('~/path of the plan followed not published' in line
+                   for line in follower._node.errors)

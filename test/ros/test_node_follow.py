@@ -361,10 +361,12 @@ def test_goals_at_100_hz_give_a_path_a_few_times_a_second_the_last_the_plan_stre
     stamps, q, w = node.stream()
     arrived = node.paths[paths:]
     switches = len(node.said(rf'run {number} follows', since))
-    # One at the first switch, then one each period at most until the last plan's.
-    assert 1 <= len(arrived) <= 2 + (sent - began) / PATH_PERIOD_S, (len(arrived), switches)
+    # One at the first switch, then one each period at most until the last plan's (a path
+    # at every switch would be dozens, 10 ms apart); half a period of slack for this
+    # client's own delays in taking them.
+    assert 1 <= len(arrived) <= 3 + (sent - began) / PATH_PERIOD_S, (len(arrived), switches)
     times = [t for t, _ in arrived]
-    assert all(b - a >= PATH_PERIOD_S * 0.8 for a, b in zip(times, times[1:])), np.diff(times)
+    assert all(b - a >= PATH_PERIOD_S / 2 for a, b in zip(times, times[1:])), np.diff(times)
     last = deserialize_message(arrived[-1][1], Path)
     path_stamps = np.array([p.header.stamp.sec * 10**9 + p.header.stamp.nanosec
                             for p in last.poses], dtype=np.int64)

@@ -586,29 +586,39 @@ class Follower:
             return None
         run, k, replan, rows, position = due
         node = self._node
-        clock = node.get_clock()
-        wait = self._path_sent + PATH_PERIOD_S - time.monotonic()
-        if wait > 0 and not force and not clock.ros_time_is_active:
-            # Before the plan's end, while its bag (of a once run) still records.
-            left = (run.schedule.stamp(k + replan.count - 1) - clock.now().nanoseconds) / NS_PER_S
-            wait = min(wait, left - PATH_BEFORE_END_S)
-            if wait > 0:
-                return wait
-        self._path_due = None
+
+        def followed():
+            head = run.program.head
+            return run is node._run and head and head[0] is rows and not self._closed
+
         try:
+            clock = node.get_clock()
+            wait = self._path_sent + PATH_PERIOD_S - time.monotonic()
+            if wait > 0 and not force and not clock.ros_time_is_active:
+                # Before the plan's end, while its bag (of a once run) still records.
+                left = (run.schedule.stamp(k + replan.count - 1)
+                        - clock.now().nanoseconds) / NS_PER_S
+                wait = min(wait, left - PATH_BEFORE_END_S)
+                if wait > 0:
+                    return wait
+            self._path_due = None
+            if not followed():
+                return None
             _, quats, _, _, _ = replan.fill()
             stamps = run.schedule.stamp(np.arange(k, k + replan.count))
             # Under the lock of runs started and stopped: not over a newer run's path.
             with node._control:
-                head = run.program.head
-                if run is node._run and head and head[0] is rows and not self._closed:
+                if followed():
                     node.publish_plan(np.broadcast_to(position, (len(quats), 3)), quats,
                                       stamps)
                     self._path_sent = time.monotonic()
         except Exception as err:  # noqa: B902 - the goal is followed all the same
+            self._path_due = None
             if node.context.ok() and not self._closed:
-                node.get_logger().error(f'run {run.number}: ~/path of the plan followed not '
-                                        f'published: {refused(err)}')
+                text = ' '.join(str(err).split())
+                node.get_logger().error(
+                    f'run {run.number}: ~/path of the plan followed not published: '
+                    f'{type(err).__name__}' + (f': {clip(text)}' if text else ''))
         return None
 
     def _cycle(self, run, k, splice, values, goal):

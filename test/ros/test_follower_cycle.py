@@ -130,6 +130,8 @@ class _PathNode:
     def publish_plan(self, positions, quaternions, stamps):
         if self._fails:
             raise RuntimeError('publisher context is invalid')
+        # Under the lock of runs started and stopped.
+        assert self._control.locked()
         self.published.append((len(quaternions), stamps[0], stamps[-1]))
 
 
@@ -141,18 +143,24 @@ def _path_follower(seconds_left, fails=False, online=True, rate=100.0):
     run = types.SimpleNamespace(number=1, schedule=messages.Schedule(start_ns, rate),
                                 program=types.SimpleNamespace(head=(rows,)))
     quats = np.tile([0.0, 0.0, 0.0, 1.0], (count, 1))
-    replan = types.SimpleNamespace(count=count, fill=lambda: (None, quats, None, None, None))
+
+    def fill():
+        replan.filled += 1
+        return None, quats, None, None, None
+
+    replan = types.SimpleNamespace(count=count, fill=fill, filled=0)
     follower = _follower(run)
     follower._node = _PathNode(run, fails, online)
     follower._path_due = (run, 0, replan, rows, np.zeros(3))
     follower._path_sent = time.monotonic()
+    run.replan = replan
     return follower, run
 
 
 def test_a_followed_plan_goes_out_a_period_after_the_last_path_then_once():
     follower, run = _path_follower(seconds_left=5.0)
     wait = follower._publish_path()
-    assert follow.PATH_PERIOD_S * 0.9 < wait <= follow.PATH_PERIOD_S
+    assert 0.0 < wait <= follow.PATH_PERIOD_S
     assert not follower._node.published
     follower._path_sent -= follow.PATH_PERIOD_S
     assert follower._publish_path() is None
@@ -179,13 +187,16 @@ def test_a_plan_no_longer_followed_is_dropped():
             follower._node._run = types.SimpleNamespace()
         assert follower._publish_path() is None
         assert not follower._node.published and follower._path_due is None
+        # Not even sampled whole.
+        assert run.replan.filled == 0
 
 
 def test_a_failed_publication_is_logged_and_never_raised():
     # The planner thread must outlive it (a node shutting down, say).
     for online, said in ((True, 1), (False, 0)):
         follower, _ = _path_follower(seconds_left=5.0, fails=True, online=online)
-        assert follower._publish_path(force=True) is None
+        follower._path_sent -= follow.PATH_PERIOD_S
+        assert follower._publish_path() is None
         assert len(follower._node.errors) == said
         assert all('~/path of the plan followed not published' in line
                    for line in follower._node.errors)

@@ -446,6 +446,18 @@ def test_a_recorded_run_holds_its_whole_stream_and_each_switch(fresh, tmp_path):
     recorded_stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
                                 for m in recorded], dtype=np.int64)
     np.testing.assert_array_equal(recorded_stamps, stamps)
+    # The run's ~/path, then one for each plan followed; the last, that of the plan the run
+    # ended with, pose for pose.
+    paths = [deserialize_message(m.data, Path) for m in reader.messages(['/orient_traj/path'])]
+    assert len(paths) == 1 + switches
+    path_stamps = np.array([p.header.stamp.sec * 10**9 + p.header.stamp.nanosec
+                            for p in paths[-1].poses], dtype=np.int64)
+    first = int(np.searchsorted(stamps, path_stamps[0]))
+    np.testing.assert_array_equal(path_stamps, stamps[first:])
+    assert same_rotation([paths[-1].poses[-1].pose.orientation.x,
+                          paths[-1].poses[-1].pose.orientation.y,
+                          paths[-1].poses[-1].pose.orientation.z,
+                          paths[-1].poses[-1].pose.orientation.w], last)
     retargets = sorted(name for name in reader.metadata if name.startswith(
         'orient_traj.retarget.'))
     assert len(retargets) == switches, sorted(reader.metadata)

@@ -24,7 +24,7 @@ from orient_traj.bag.recorder import retarget_record
 from orient_traj.errors import clip, fail, shown
 from orient_traj.follow import keys_of, Replan
 from orient_traj.ros import messages, parameters, realtime
-from orient_traj.ros.streamer import Program, refused, RunError
+from orient_traj.ros.streamer import described, Program, refused, RunError
 from orient_traj.text import format_orientation
 
 NS_PER_S = messages.NS_PER_S
@@ -557,11 +557,10 @@ class Follower:
                     f'state could keep the limits, {waited_ms:.1f} ms after the goal arrived'))
         node.get_logger().info(message)
         node.followed(request.goal)
+        self._path_due = (run, k, replan, rows, position)
         if not self._pending():
             # The rest of the plan made here, not on the streaming thread once it gets there.
             replan.prepare()
-        self._path_due = (run, k, replan, rows, position)
-        if not self._pending():
             self._publish_path()
         if run.values['mode'] != 'once' and not self._pending():
             request.finish(True, message)
@@ -615,10 +614,8 @@ class Follower:
         except Exception as err:  # noqa: B902 - the goal is followed all the same
             self._path_due = None
             if node.context.ok() and not self._closed:
-                text = ' '.join(str(err).split())
-                node.get_logger().error(
-                    f'run {run.number}: ~/path of the plan followed not published: '
-                    f'{type(err).__name__}' + (f': {clip(text)}' if text else ''))
+                node.get_logger().error(f'run {run.number}: ~/path of the plan followed not '
+                                        f'published: {described(err)}')
         return None
 
     def _cycle(self, run, k, splice, values, goal):

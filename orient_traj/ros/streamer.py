@@ -50,9 +50,13 @@ def refused(err):
         return str(err)
     if isinstance(err, MemoryError):
         return 'not enough memory to build the run (see README Limits)'
+    return f'the run could not be built: {described(err)}'
+
+
+def described(err):
+    """Return `err` in one line: its type, then its message (clipped) if it has one."""
     text = ' '.join(str(err).split())
-    return f'the run could not be built: {type(err).__name__}' + (
-        f': {clip(text)}' if text else '')
+    return type(err).__name__ + (f': {clip(text)}' if text else '')
 
 
 class Program:

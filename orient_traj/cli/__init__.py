@@ -21,6 +21,7 @@ COMMANDS = {
     'replay': ('republish a recorded bag (like ros2 bag play)', 'bag', 'replay_main'),
     'plot': ("the paper's figures from a bag or a plan file", 'plot', 'main'),
     'demo': ("the main job on the paper's defaults", 'demo', 'main'),
+    'gui': ("the paper's interface, live: design, bags, a running node", 'gui', 'main'),
 }
 
 

@@ -20,10 +20,10 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 # leave in /dev/shm, as its wheel installs it.
 FASTDDS = os.path.join(sys.prefix, 'tools', 'fastdds', 'fastdds.py')
 # The folders whose tests start participants (and kill some on purpose).
-PARTICIPANTS = ('ros', 'system')
+PARTICIPANTS = ('ros', 'system', 'gui')
 
 # Each folder of tests is a marker of that name (setup.cfg): `./run test -m core`.
-FOLDERS = ('core', 'bag', 'ros', 'cli', 'system')
+FOLDERS = ('core', 'bag', 'ros', 'cli', 'gui', 'system')
 
 
 def pytest_collection_modifyitems(config, items):

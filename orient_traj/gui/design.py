@@ -72,7 +72,6 @@ class DesignView:
         self.shown = gui.add_dropdown('Method shown', DEFAULT_METHODS,
                                       hint='the moving frame, Copy as and Export')
         self.play = gui.add_button('Play')
-        self.pause = gui.add_button('Pause', visible=False)
         self.time = gui.add_slider('Time', min=0.0, max=1.0, step=0.001, initial_value=0.0)
         self.speed = gui.add_slider('Speed factor', min=0.1, max=4.0, step=0.1,
                                     initial_value=1.0)
@@ -101,8 +100,7 @@ class DesignView:
             handle.on_update(lambda _: self._changed.set())
         self.shown.on_update(lambda _: self._show_method())
         self.time.on_update(lambda _: self._seek(self.time.value))
-        self.play.on_click(lambda _: self._set_playing(True))
-        self.pause.on_click(lambda _: self._set_playing(False))
+        self.play.on_click(lambda _: self._set_playing(not self._playing))
         self.export_csv.on_click(lambda event: self._export(event.client, 'csv'))
         self.export_json.on_click(lambda event: self._export(event.client, 'json'))
         self._planner = threading.Thread(target=self._plan_loop, name='design-planner',
@@ -256,8 +254,7 @@ class DesignView:
 
     def _set_playing(self, playing):
         self._playing = playing
-        self.play.visible = not playing
-        self.pause.visible = playing
+        self.play.label = 'Pause' if playing else 'Play'
 
     def _play_loop(self):
         last = time.monotonic()
@@ -278,7 +275,8 @@ class DesignView:
         if traj is None or client is None:
             return
         text = traj.to_csv() if kind == 'csv' else traj.to_json() + '\n'
-        client.send_file_download(f'{self.shown.value}.{kind}', text.encode('utf-8'))
+        client.send_file_download(f'{self.shown.value}.{kind}', text.encode('utf-8'),
+                                  save_immediately=True)
 
     def set_visible(self, visible):
         """Show or hide the view's scene."""

@@ -66,7 +66,7 @@ class LiveView:
         self.root = server.scene.add_frame(ROOT, show_axes=False, visible=False)
         self.frame = draw.add_frame(server, f'{ROOT}/frame', (0, 0, 0, 1), radius=0.02)
         self.gizmo = server.scene.add_transform_controls(
-            f'{ROOT}/gizmo', scale=0.7, disable_axes=True, disable_sliders=True,
+            f'{ROOT}/gizmo', scale=1.3, disable_axes=True, disable_sliders=True,
             depth_test=False)
         self.gizmo.on_update(self._gizmo_moved)
         self.start.on_click(lambda _: self._command('~/start', lambda c: c.start()))

@@ -31,7 +31,14 @@ def _guarded_serve(guard, installed):
         def check(connection, request):
             port = connection.local_address[1]
             websocket = request.headers.get('Upgrade', '').lower() == 'websocket'
-            reason = guard.refusal(request.path, request.headers, port, websocket)
+            headers, reason = {}, None
+            for name in ('Host', 'Origin', 'Cookie'):
+                values = request.headers.get_all(name)
+                if len(values) > 1:
+                    reason = f'{name}: must be sent once: sent {len(values)} times'
+                elif values:
+                    headers[name] = values[0]
+            reason = reason or guard.refusal(request.path, headers, port, websocket)
             if reason is not None:
                 guard.note_refusal(reason)
                 return connection.respond(http.HTTPStatus.FORBIDDEN, reason + '\n')

@@ -6,6 +6,7 @@ The node records the paper's Table 1 case once per method and one bag is replaye
 drawn, and every method is compared on the same case.
 """
 from pathlib import Path
+import shlex
 import sys
 import time
 
@@ -85,4 +86,6 @@ def _demo(args):
     print(f"  node.log     the node's log\n\nreplay: {made['replay']}\n")
     print((out / 'compare' / 'metrics.md').read_text(encoding='utf-8')
           if (out / 'compare' / 'metrics.md').exists() else '')
+    print('To see it live (design a case, open these bags, drive a node):\n'
+          f'  .venv/bin/orient-traj gui --bags {shlex.quote(str(out / "bags"))}')
     return 0

@@ -188,7 +188,8 @@ def command_line(case, method, wrap=False):
     """
     Return the ``orient-traj plan`` command that plans `method` of `case` (csv on stdout).
 
-    With `wrap`, each option starts a line of its own, the lines ending in `` \\``.
+    With `wrap`, each option starts a line of its own, each line but the last ending in a
+    backslash.
     """
     options = [['orient-traj', 'plan'], ['--start', case.start], ['--goal', case.goal]]
     options += [['--via', waypoint] for waypoint in case.waypoints]

@@ -290,4 +290,3 @@ class DesignView:
 
 def _markdown_text(text):
     return ''.join('\\' + c if c in '\\`*_{}[]()#+-.!|<>~' else c for c in text)
-

@@ -117,7 +117,7 @@ class Guard:
         elif origin.lower() != f'http://{host.lower()}':
             return f"Origin: must be this page's own (http://{host}): {shown(origin)}"
         if self.token is not None and not self._has_token(path, headers):
-            return "token: must be the one in the URL printed at start: missing or wrong"
+            return 'token: must be the one in the URL printed at start: missing or wrong'
         return None
 
     def cookie(self):

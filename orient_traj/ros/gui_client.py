@@ -26,7 +26,7 @@ class Answer:
         self.ok = False
         self.message = 'no answer yet'
 
-    def set(self, ok, message):
+    def give(self, ok, message):
         """Record the answer."""
         self.ok, self.message = ok, message
         self._done.set()
@@ -173,14 +173,14 @@ class LiveClient:
     def _call(self, client, request, read):
         answer = Answer()
         if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
-            answer.set(False, f'{client.srv_name} is not offered: is the node running?')
+            answer.give(False, f'{client.srv_name} is not offered: is the node running?')
             return answer
 
         def done(future):
             try:
-                answer.set(*read(future.result()))
+                answer.give(*read(future.result()))
             except Exception as err:  # noqa: B902 - the answer says what went wrong
-                answer.set(False, f'{type(err).__name__}: {err}')
+                answer.give(False, f'{type(err).__name__}: {err}')
 
         client.call_async(request).add_done_callback(done)
         return answer

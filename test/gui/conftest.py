@@ -15,7 +15,7 @@ CHROMIUM = '/usr/bin/chromium'
 CHROMIUM_ARGS = ['--use-angle=swiftshader', '--enable-unsafe-swiftshader',
                  '--ignore-gpu-blocklist', '--no-sandbox']
 CLI = str(pathlib.Path(sys.executable).parent / 'orient-traj')
-MISSING = ('the GUI tests need Debian\'s chromium: apt-get install chromium (./run test '
+MISSING = ("the GUI tests need Debian's chromium: apt-get install chromium (./run test "
            'installs it as root)')
 
 
@@ -75,6 +75,6 @@ def wait_until(condition, what, timeout=30.0, poll=0.1):
 
 @pytest.fixture
 def scratch(tmp_path):
-    """A directory removed after the test (bags, params files)."""
+    """Give a directory, removed after the test (bags, params files)."""
     yield tmp_path
     shutil.rmtree(tmp_path, ignore_errors=True)

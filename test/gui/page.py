@@ -11,7 +11,7 @@ ROW = ('xpath=//div[contains(@class, "mantine-Flex-root")]'
 def field(page, label):
     """Return the visible input (or textarea) labelled `label`."""
     return page.locator(ROW.format(label=label)).filter(visible=True) \
-        .locator('input, textarea').first
+        .locator('input, textarea').filter(visible=True).first
 
 
 def type_into(page, label, text):

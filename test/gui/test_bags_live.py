@@ -52,7 +52,7 @@ def _record(record_dir):
 
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
-    """A directory with a recorded run (three retargets) and a hostile .mcap file."""
+    """Make a directory with a recorded run (three retargets) and a hostile .mcap file."""
     directory = tmp_path_factory.mktemp('bags')
     good = _record(directory)
     (directory / 'hostile.mcap').write_bytes(MAGIC + b'\xff' * 64 + os.urandom(256))
@@ -62,7 +62,7 @@ def bags(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def gui(bags):
-    """One `orient-traj gui` over the bags, driving the node in NAMESPACE."""
+    """Run one `orient-traj gui` over the bags, driving the node in NAMESPACE."""
     running = Gui('--bags', str(bags[0]), '--node', f'{NAMESPACE}/orient_traj')
     yield running
     status, err = running.stop()
@@ -71,7 +71,7 @@ def gui(bags):
 
 @pytest.fixture
 def page(browser, gui):
-    """The page, freshly opened."""
+    """Open the page afresh."""
     opened = ui.open_page(browser, gui.url)
     yield opened
     opened.close()
@@ -102,7 +102,7 @@ def test_a_recorded_run_opens_with_its_retargets_and_a_hostile_one_gets_its_line
     assert 'hostile.mcap' in error.inner_text() and '\n' not in error.inner_text()
     for name in ('../outside.mcap', str(directory.parent / 'outside.mcap')):
         _open(page, name)
-        wait_until(lambda: f"bag: must be a path inside {directory}" in
+        wait_until(lambda: f'bag: must be a path inside {directory}' in
                    error.inner_text() and name in error.inner_text(), f'{name} refused')
     _open(page, good)
     wait_until(lambda: not error.is_visible(), 'the good bag to open again')
@@ -133,15 +133,12 @@ class _Listener:
 
     def settled(self, quiet=0.5):
         """Wait until no sample has come for `quiet` s; return the last."""
-        count = [-1]
-
         def still():
             before = len(self.received)
             for _ in range(int(quiet / 0.02)):
                 self.executor.spin_once(timeout_sec=0.02)
             return self.received and before == len(self.received)
         self.spin_until(still, 'the stream to end')
-        del count
         q = self.received[-1].quaternion
         return np.array([q.x, q.y, q.z, q.w])
 
@@ -152,7 +149,7 @@ class _Listener:
 
 @pytest.fixture
 def node():
-    """The node in NAMESPACE (0.5 s runs at 100 Hz) and a listener of its stream."""
+    """Run the node in NAMESPACE (0.5 s runs at 100 Hz); give a listener of its stream."""
     process = subprocess.Popen(
         [NODE, '--ros-args', '-r', f'__ns:={NAMESPACE}', '-p', 'duration:=0.5', '-p',
          'rate:=100.0'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

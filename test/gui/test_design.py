@@ -20,7 +20,7 @@ GOALS = ('rpy_deg(30, 20, 75)', 'quaternion(0.5, 0.5, 0.5, 0.5)',
 
 @pytest.fixture(scope='module')
 def gui(tmp_path_factory):
-    """One `orient-traj gui` for the module."""
+    """Run one `orient-traj gui` for the module."""
     running = Gui('--bags', str(tmp_path_factory.mktemp('bags')))
     yield running
     running.stop()
@@ -28,7 +28,7 @@ def gui(tmp_path_factory):
 
 @pytest.fixture
 def page(browser, gui):
-    """The page, freshly opened (the server's fields are shared: each test sets its own)."""
+    """Open the page afresh (the server's fields are shared: each test sets its own)."""
     opened = ui.open_page(browser, gui.url)
     yield opened
     opened.close()
@@ -110,7 +110,7 @@ def test_a_bad_goal_shows_its_line_and_keeps_the_picture(page):
 
 
 def test_copy_as_command_and_yaml_plan_and_stream_what_is_on_screen(page, scratch):
-    """The copied `plan` command prints the plan shown; the copied YAML makes the node stream it."""
+    """The copied `plan` command prints the plan shown; the copied YAML streams it."""
     goal = 'rpy_deg(0, 40, 90)'
     ui.type_into(page, 'Start', START)
     ui.type_into(page, 'Goal', goal)
@@ -169,3 +169,29 @@ def test_export_csv_is_what_plan_writes(page, scratch):
     assert done.returncode == 0, done.stderr
     assert download.value.suggested_filename == f'{shown}.csv'
     assert saved.read_bytes() == written.read_bytes()
+
+
+def test_screenshot_of_every_method_on_one_case(page, scratch):
+    """The README's picture, taken here: six methods drawn; ORIENT_TRAJ_SCREENSHOT keeps it."""
+    ui.type_into(page, 'Start', START)
+    ui.type_into(page, 'Goal', 'euler_WUW(0, 2.3562, -pi/2)')
+    ui.type_into(page, 'Waypoints', 'rpy_deg(0, 60, 0)')
+    ui.type_into(page, 'Max velocity', '')
+    _tick(page, ot.METHODS)
+    _wait_metrics(page, {m: metrics_row(m, ot.plan(START, 'euler_WUW(0, 2.3562, -pi/2)',
+                                                   waypoints=['rpy_deg(0, 60, 0)'], method=m,
+                                                   duration=2.0, rate=50.0))
+                         for m in ot.METHODS})
+    ui.type_into(page, 'Time', '0.8')
+    # Chromium's software WebGL notice is viser's, not ours: closed for the picture.
+    notice = page.locator('.mantine-Notification-closeButton')
+    if notice.count():
+        notice.first.click()
+    page.wait_for_timeout(1500)
+    path = os.environ.get('ORIENT_TRAJ_SCREENSHOT') or str(scratch / 'gui.png')
+    page.screenshot(path=path)
+    from matplotlib import image
+    pixels = image.imread(path)
+    # The scene's left half: the sphere, the traces and the frames drawn on white.
+    drawn = np.mean(np.any(pixels[:, :pixels.shape[1] // 2, :3] < 0.9, axis=-1))
+    assert drawn > 0.02

@@ -157,7 +157,7 @@ def test_refusals_are_said_at_most_once_a_second():
 
 
 def test_the_share_button_request_is_unheard():
-    """viser's share-link request (a tunnel through a public relay) has no handler."""
+    """The viser share-link request (a tunnel through a public relay) has no handler."""
     from orient_traj.gui import server as page_server
     from viser import _messages
     server, _ = page_server.start('127.0.0.1', 0)

@@ -11,8 +11,10 @@ PACKAGE = ROOT / 'orient_traj'
 # The pure-numpy core: it imports nothing of the layers above it, nor their libraries.
 CORE = ('errors', 'text', 'rotations', 'jet', 'interpolate', 'timing', 'trajectory')
 ABOVE_CORE = ('orient_traj.ros', 'orient_traj.bag', 'orient_traj.cli', 'orient_traj.series',
-              'orient_traj.compare', 'orient_traj.plot', 'rclpy', 'yaml', 'mcap',
-              'matplotlib')
+              'orient_traj.compare', 'orient_traj.plot', 'orient_traj.gui', 'rclpy', 'yaml',
+              'mcap', 'matplotlib', 'viser')
+# The GUI is an optional extra: nothing but the CLI's gui command imports it or its library.
+GUI = ('orient_traj.gui', 'viser', 'websockets', 'playwright')
 # ROS client library and message packages: only ros/ and bag/ touch them.
 ROS = ('rclpy', 'rosidl_runtime_py', 'builtin_interfaces', 'geometry_msgs', 'nav_msgs',
        'std_msgs', 'std_srvs', 'visualization_msgs', 'rcl_interfaces', 'rosgraph_msgs',
@@ -59,12 +61,14 @@ def test_every_module_is_seen():
 
 @pytest.mark.parametrize('module', sorted(MODULES))
 def test_layering(module):
-    """Only ros/ and bag/ touch rclpy and messages; nothing imports cli; the core stands alone."""
+    """Only ros/ and bag/ touch rclpy; nothing imports cli, only cli's gui the GUI; core alone."""
     imported = _imports(MODULES[module], module)
     if not _within(module, ('orient_traj.ros', 'orient_traj.bag')):
         assert not [name for name in imported if _within(name, ROS)], module
     if not _within(module, ('orient_traj.cli',)):
         assert not [name for name in imported if _within(name, ('orient_traj.cli',))], module
+    if not _within(module, ('orient_traj.gui', 'orient_traj.cli.gui')):
+        assert not [name for name in imported if _within(name, GUI)], module
     if _within(module, tuple(f'orient_traj.{name}' for name in CORE)) or module == 'orient_traj':
         assert not [name for name in imported if _within(name, ABOVE_CORE)], module
 

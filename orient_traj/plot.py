@@ -5,11 +5,13 @@ Without matplotlib, drawing raises :class:`MatplotlibMissing`, whose one line sa
 install; :func:`require_matplotlib` says so before any work.
 """
 import importlib.util
+import io
 import os
 
 import numpy as np
 
 from orient_traj.errors import brief, fail, OrientationError, real_array
+from orient_traj.files import new_file_mode, replace_bytes
 from orient_traj.rotations.kinds import from_quaternion
 
 AXIS_COLORS = ('tab:red', 'tab:green', 'tab:blue')
@@ -154,7 +156,11 @@ def _save(fig, path):
         fail('path', 'must be the name of a PNG file to write', brief(path))
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    fig.savefig(path, format='png')
+    # Drawn in memory, then a new file renamed over `path`: a link planted there is replaced,
+    # never written through.
+    figure = io.BytesIO()
+    fig.savefig(figure, format='png')
+    replace_bytes(os.fsdecode(path), figure.getvalue(), new_file_mode())
     return path
 
 

@@ -6,7 +6,7 @@ import sys
 from orient_traj.cli.common import (
     add_plan_options, CommandFailed, OneLineParser, plan_options, run)
 from orient_traj.errors import shown_path
-from orient_traj.files import replace_text
+from orient_traj.files import new_file_mode, replace_text
 
 PROG = 'orient-traj plan'
 
@@ -56,8 +56,6 @@ def _write_whole(path, text):
                 stream.write(text)
         else:
             # The plan gets the permissions open() would have given it.
-            umask = os.umask(0)
-            os.umask(umask)
-            replace_text(path, text, 0o666 & ~umask)
+            replace_text(path, text, new_file_mode())
     except OSError as err:
         raise CommandFailed(f'{cannot}: {err.strerror or err}') from err

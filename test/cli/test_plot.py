@@ -177,3 +177,36 @@ def test_load_series_takes_a_path_object_and_refuses_what_is_no_path(tmp_path):
             load_series(value)
         assert str(caught.value).startswith('source: must be the path of a plan file, '), \
             str(caught.value)
+
+
+def test_plot_replaces_a_link_planted_in_the_output_directory_never_writes_through(
+        tmp_path, capsys):
+    """Each figure is a new file renamed over its name: a link there is replaced, not written."""
+    from orient_traj.cli import main
+
+    source = tmp_path / 'p.csv'
+    source.write_text(ot.plan(TABLE1_START, TABLE1_GOAL, samples=20).to_csv())
+    out = tmp_path / 'figs'
+    out.mkdir()
+    precious = tmp_path / 'precious.txt'
+    precious.write_text('keep me\n')
+    dangling = tmp_path / 'nowhere' / 'new.png'
+    (out / plot.PLOT_FILES[0]).symlink_to(precious)
+    (out / plot.PLOT_FILES[1]).symlink_to(dangling)
+    (out / plot.PLOT_FILES[2]).write_bytes(b'old')
+    os.chmod(out / plot.PLOT_FILES[2], 0o600)
+    umask = os.umask(0o022)
+    try:
+        status = main(['plot', str(source), '-o', str(out)])
+    finally:
+        os.umask(umask)
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert precious.read_text() == 'keep me\n' and not dangling.parent.exists()
+    assert sorted(os.listdir(out)) == sorted(plot.PLOT_FILES)
+    for name in plot.PLOT_FILES:
+        path = out / name
+        assert path.is_file() and not path.is_symlink(), name
+        assert png_size(path)[0] > 0
+        assert os.stat(path).st_mode & 0o777 == 0o644, (name, oct(os.stat(path).st_mode))
+    assert captured.out.split() == [str(out / name) for name in plot.PLOT_FILES]

@@ -212,6 +212,33 @@ def clip(text: str, limit: int = SHOWN) -> str:
     return text if len(text) <= limit else f'{text[:limit]}… ({len(text)} characters)'
 
 
+def clip_printable(value: object, limit: int = SHOWN) -> str:
+    """
+    Return `value` as :func:`printable` text cut after `limit` characters, as :func:`clip` cuts.
+
+    It is cut before it is escaped, so that a long value costs no more than `limit` of it;
+    a cut one ends in ``…`` and the length of `value` (before escaping).
+
+    Parameters
+    ----------
+    value : object
+        A name or value from a file (anything but a str is written with ``str``).
+    limit : int, optional
+        How many characters to keep.
+
+    Returns
+    -------
+    str
+        At most `limit` printable characters, then ``… (N characters)`` if it was cut.
+
+    """
+    text = str(value)
+    escaped = printable(text[:limit])
+    if len(text) <= limit and len(escaped) <= limit:
+        return escaped
+    return f'{escaped[:limit]}… ({len(text)} characters)'
+
+
 #: Longest part of a path that a message quotes: its end, where the file's name is.
 SHOWN_PATH = 160
 
@@ -239,4 +266,25 @@ def printable(value: object) -> str:
     text = str(value)
     if text.isprintable():
         return text
-    return ''.join(char if char.isprintable() else repr(char)[1:-1] for char in text)
+    return text.translate(_ESCAPES)
+
+
+class _Escapes(dict[int, str]):
+    """
+    What :meth:`str.translate` writes for each code point: itself, or its escape.
+
+    Filled as characters are met, up to :data:`_MAX_ESCAPES` of them: the text is then
+    escaped in one pass, in C, never a string object per character.
+    """
+
+    def __missing__(self, code: int) -> str:
+        char = chr(code)
+        escaped = char if char.isprintable() else repr(char)[1:-1]
+        if len(self) < _MAX_ESCAPES:
+            self[code] = escaped
+        return escaped
+
+
+# The code points whose escapes are kept (far more than any text from a robot holds).
+_MAX_ESCAPES = 2 ** 16
+_ESCAPES = _Escapes()

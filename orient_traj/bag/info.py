@@ -12,7 +12,9 @@ is kept beside it as ``<file>.truncated``), then ``metadata.yaml`` is written ag
 what the files hold, as rosbag2 writes it.
 
 Names and values from the bag are shown with their control characters escaped as Python
-writes them in a string literal, so that a crafted bag cannot drive the terminal or forge a line.
+writes them in a string literal, so that a crafted bag cannot drive the terminal or forge a line;
+a metadata record's name and keys are cut to :data:`MAX_NAME_CHARS`, its values to
+:data:`MAX_VALUE_CHARS` (before they are escaped: a long value costs no more than that).
 
 """
 import datetime
@@ -27,7 +29,7 @@ from orient_traj.bag.metadata import bag_metadata, dump_yaml, METADATA_FILE, wri
 from orient_traj.bag.reader import BagReader, resolve_bag
 from orient_traj.bag.recorder import read_retargets, RETARGET_PREFIX
 from orient_traj.bag.writer import CHUNK_SIZE
-from orient_traj.errors import clip, printable as _shown
+from orient_traj.errors import clip_printable, printable as _shown
 import yaml
 
 # rosbag2's format_bag_meta_data: continuation lines start under the first value.
@@ -38,6 +40,9 @@ MAX_RETARGET_ROWS = 10_000
 MAX_RETARGET_WARNINGS = 10
 # The longest goal text shown in the retargets table, in characters.
 MAX_GOAL_CHARS = 120
+#: The longest metadata record name or key shown, and the longest value, in characters.
+MAX_NAME_CHARS = 120
+MAX_VALUE_CHARS = 1000
 RETARGET_COLUMNS = ('#', 't (s)', 'sample', 'source', 'latency (ms)', 'waited (ms)',
                     '|ω| from (rad/s)', 'goal')
 
@@ -110,7 +115,7 @@ def _retarget_lines(reader):
             (str(item.number), _offset(item.stamp_ns, reader.start_ns), str(item.sample),
              item.source, f'{item.latency_ms:.3f}', f'{item.waited_ms:.3f}',
              f'{math.hypot(*item.from_velocity):.6g}',
-             clip(_shown(item.goal), MAX_GOAL_CHARS))
+             clip_printable(item.goal, MAX_GOAL_CHARS))
             for item in retargets[:MAX_RETARGET_ROWS]]
         widths = [max(len(row[k]) for row in rows) for k in range(len(RETARGET_COLUMNS) - 1)]
         lines.append(f'Retargets:         {len(retargets)}')
@@ -194,8 +199,9 @@ def info(path: str | os.PathLike[str]) -> str:
     for name, record in reader.metadata.items():
         if name == 'rosbag2' or name.startswith(RETARGET_PREFIX):
             continue  # the bag metadata once more, shown above; the retargets, below
-        lines.append(f'Metadata {_shown(name)}:')
-        shown = [(_shown(key), _shown(value)) for key, value in record.items()]
+        lines.append(f'Metadata {clip_printable(name, MAX_NAME_CHARS)}:')
+        shown = [(clip_printable(key, MAX_NAME_CHARS), clip_printable(value, MAX_VALUE_CHARS))
+                 for key, value in record.items()]
         key_width = max((len(key) for key, _ in shown), default=0)
         lines += [f'  {key:<{key_width}} : {value}' for key, value in shown]
     lines += _retarget_lines(reader)

@@ -18,8 +18,9 @@ chunk in its record; a chunk's declared uncompressed size is checked against
 stops at that size.  Messages are read one chunk at a time, in log-time order, never all at
 once: the messages held at once count their bytes plus :data:`MESSAGE_OVERHEAD` each against
 :data:`MAX_LOADED_BYTES`, and a chunk must hold its messages within the times its chunk index
-gives.  The schema and channel records kept are bounded one by one
-(:data:`MAX_DEFINITION_BYTES`) and together (:data:`MAX_DEFINITIONS_BYTES`).
+gives.  The schema, channel and metadata records kept are bounded one by one and together
+(:mod:`orient_traj.bag.kept`); a metadata record is read once however many index entries
+point at it, and not at all by a reader opened with ``metadata=False``.
 
 """
 import collections
@@ -42,6 +43,7 @@ from mcap.records import (Channel, ChunkIndex, Footer, Header, Message, Metadata
                           MetadataIndex, Schema, Statistics)
 from orient_traj.bag import safe_yaml
 from orient_traj.bag.errors import BagError
+from orient_traj.bag.kept import check_length, Kept, metadata_cost, RECORD_OVERHEAD
 from orient_traj.bag.metadata import (MAX_METADATA_YAML_BYTES, METADATA_FILE,
                                       parse_metadata_yaml)
 from orient_traj.errors import printable, shown as shown_value, shown_path
@@ -60,12 +62,6 @@ MAX_LOADED_BYTES = 2 ** 30
 #: What one message held costs beyond its bytes (its record object and queue entry, about
 #: 400 bytes), so that a chunk of millions of empty messages counts as what it takes.
 MESSAGE_OVERHEAD = 512
-#: The longest schema or channel record kept, in bytes (a ROS 2 message definition with all
-#: its dependencies is tens of kilobytes).
-MAX_DEFINITION_BYTES = 4 * 2 ** 20
-#: The most bytes of schema and channel records kept for a bag, each counted with
-#: :data:`MESSAGE_OVERHEAD`.
-MAX_DEFINITIONS_BYTES = 64 * 2 ** 20
 #: The longest ``offered_qos_profiles`` YAML of a channel, in characters.
 MAX_QOS_CHARS = 2 ** 20
 
@@ -365,21 +361,16 @@ def _inflate(compression, data, size):
     return out if len(out) == size else None
 
 
-class _Kept:
-    """The bytes of the schema and channel records kept by the files of one bag."""
-
-    def __init__(self):
-        self.total = 0
-
-
 class _File:
     """One MCAP file: its channels, schemas, metadata records and where its messages are."""
 
-    def __init__(self, path, real=None, kept=None):
+    def __init__(self, path, real=None, kept=None, metadata=True):
         self.path = path
         self._real = real or path
-        self._kept = kept or _Kept()
+        self._kept = kept or Kept()
+        self._with_metadata = metadata
         self._sizes: dict[tuple[int, int], int] = {}
+        self._metadata_cost = 0
         self._label = shown_path(path)
         self.truncated = False
         self.header = None
@@ -398,8 +389,10 @@ class _File:
                            f'complete ({self.size} bytes)')
 
     def _clear(self):
-        self._kept.total -= sum(self._sizes.values())
+        self._kept.definitions -= sum(self._sizes.values())
+        self._kept.metadata -= self._metadata_cost
         self._sizes = {}
+        self._metadata_cost = 0
         self.schemas = {}
         self.channels = {}
         self.metadata = {}
@@ -424,7 +417,8 @@ class _File:
         _, found, length = next(_heads(stream, offset, end))
         if found != opcode:
             raise _Cut
-        return _parse(opcode, _read(stream, length))
+        check_length(self._label, offset, opcode, length)
+        return _parse(opcode, _read(stream, length)), length
 
     def _read_summary(self, stream):
         """Take the summary section if complete; return False to scan the file instead."""
@@ -433,16 +427,20 @@ class _File:
         if footer_at < len(MAGIC):
             return False
         try:
-            footer = self._record_at(stream, footer_at, Opcode.FOOTER, self.size - len(MAGIC))
+            footer, _ = self._record_at(stream, footer_at, Opcode.FOOTER,
+                                        self.size - len(MAGIC))
             if _read(stream, len(MAGIC)) != MAGIC or not (
                     len(MAGIC) < footer.summary_start <= footer_at):
                 return False
-            statistics, chunks, indexes = None, [], []
+            statistics, chunks = None, []
+            # By offset: a record indexed many times is read once.
+            indexes: dict[int, int] = {}
             for offset, opcode, length in _heads(stream, footer.summary_start, footer_at):
                 if opcode not in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.STATISTICS,
-                                  Opcode.CHUNK_INDEX, Opcode.METADATA_INDEX):
+                                  Opcode.CHUNK_INDEX) and (
+                        opcode != Opcode.METADATA_INDEX or not self._with_metadata):
                     continue
-                self._check_definition(offset, opcode, length)
+                check_length(self._label, offset, opcode, length)
                 record = _parse(opcode, _read(stream, length))
                 if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                     self._define(record, offset, length)
@@ -450,16 +448,19 @@ class _File:
                     statistics = record
                 elif opcode == Opcode.CHUNK_INDEX:
                     chunks.append(record)
-                else:
-                    indexes.append(record)
+                elif record.offset not in indexes:
+                    # Every record to read costs at least its overhead: refused before then.
+                    self._kept.check_metadata(self._label, 'metadata index', offset,
+                                              RECORD_OVERHEAD * (len(indexes) + 1))
+                    indexes[record.offset] = offset
             if statistics is None or (statistics.message_count and not chunks):
                 return False
-            self.header = self._record_at(stream, len(MAGIC), Opcode.HEADER,
-                                          footer.summary_start)
-            for index in indexes:
-                record = self._record_at(stream, index.offset, Opcode.METADATA,
-                                         footer.summary_start)
-                self.metadata.setdefault(record.name, dict(record.metadata))
+            self.header, _ = self._record_at(stream, len(MAGIC), Opcode.HEADER,
+                                             footer.summary_start)
+            for at in indexes:
+                record, length = self._record_at(stream, at, Opcode.METADATA,
+                                                 footer.summary_start)
+                self._keep_metadata(record, length, at)
         except (_Cut, _Garbled):
             self.header = None
             return False
@@ -496,7 +497,8 @@ class _File:
                     # Zeros (a file grown before a crash, or a sparse one) or no header:
                     # nothing readable from here, however long the rest.
                     break
-                if opcode in _READERS or opcode in (Opcode.MESSAGE, Opcode.CHUNK):
+                if (opcode in _READERS or opcode in (Opcode.MESSAGE, Opcode.CHUNK)) and (
+                        opcode != Opcode.METADATA or self._with_metadata):
                     self._take(stream, offset, opcode, length)
                 self.readable_bytes = offset + _HEAD.size + length
                 if opcode == Opcode.FOOTER:
@@ -514,7 +516,7 @@ class _File:
             for message in messages:
                 self._count(message)
             return
-        self._check_definition(offset, opcode, length)
+        check_length(self._label, offset, opcode, length)
         try:
             record = _parse(opcode, _read(stream, length))
         except _Garbled as err:
@@ -524,31 +526,26 @@ class _File:
             self._count(record)
             self.blocks.append(_Block(offset, record.log_time, record.log_time, True))
         elif opcode == Opcode.METADATA:
-            self.metadata.setdefault(record.name, dict(record.metadata))
+            self._keep_metadata(record, length, offset)
         elif opcode == Opcode.HEADER and offset == len(MAGIC):
             self.header = record
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             self._define(record, offset, length)
 
-    def _check_definition(self, offset, opcode, length, where=''):
-        """Refuse before reading it a schema or channel record longer than the bound."""
-        if opcode in (Opcode.SCHEMA, Opcode.CHANNEL) and length > MAX_DEFINITION_BYTES:
-            raise BagError(f'{self._label}: {Opcode(opcode).name.lower()} record at byte '
-                           f'{offset}{where}: must be at most {MAX_DEFINITION_BYTES} bytes, '
-                           f'got {length}')
+    def _keep_metadata(self, record, length, offset):
+        """Keep a metadata record (the first of its name) if the bag's stay within the bound."""
+        self._kept.read_metadata(self._label, 'metadata', offset,
+                                 metadata_cost(length, len(record.metadata)))
+        self._metadata_cost += metadata_cost(length, len(record.metadata))
+        self.metadata.setdefault(record.name, dict(record.metadata))
 
     def _define(self, record, offset, length, where=''):
         """Keep a schema or channel record if the bag's records stay within the bound."""
         is_schema = isinstance(record, Schema)
         key = (Opcode.SCHEMA if is_schema else Opcode.CHANNEL, record.id)
-        cost = length + MESSAGE_OVERHEAD
-        total = self._kept.total - self._sizes.get(key, 0) + cost
-        if total > MAX_DEFINITIONS_BYTES:
-            raise BagError(f'{self._label}: {"schema" if is_schema else "channel"} record at '
-                           f'byte {offset}{where}: the schema and channel records of a bag must '
-                           f'hold at most {MAX_DEFINITIONS_BYTES} bytes in all (each counted '
-                           f'with {MESSAGE_OVERHEAD} more), got more')
-        self._kept.total = total
+        cost = length + RECORD_OVERHEAD
+        self._kept.define(self._label, 'schema' if is_schema else 'channel', offset,
+                          cost - self._sizes.get(key, 0), where)
         self._sizes[key] = cost
         (self.schemas if is_schema else self.channels)[record.id] = record
 
@@ -613,7 +610,7 @@ class _File:
             for inner, opcode, inner_length in _views(view):
                 definition = opcode in (Opcode.SCHEMA, Opcode.CHANNEL)
                 if opcode == Opcode.MESSAGE or scanning and definition:
-                    self._check_definition(inner, opcode, inner_length, where)
+                    check_length(self._label, inner, opcode, inner_length, where)
                     record = _parse(opcode, view[inner + _HEAD.size:
                                                  inner + _HEAD.size + inner_length])
                 else:
@@ -697,6 +694,9 @@ class BagReader:
     ----------
     path : str
         A bag directory or an ``.mcap`` file.
+    metadata : bool, optional, keyword-only
+        False: the MCAP metadata records are not read (nor bounded); :attr:`metadata` is
+        then empty.
 
     Attributes
     ----------
@@ -715,12 +715,12 @@ class BagReader:
 
     """
 
-    def __init__(self, path: str | os.PathLike[str]):
+    def __init__(self, path: str | os.PathLike[str], *, metadata: bool = True):
         self.path = os.path.abspath(os.fspath(path))
         resolved, self.metadata_yaml = resolve_bag(self.path)
         self.files = [shown for shown, _ in resolved]
-        kept = _Kept()
-        self._files = [_File(shown, real, kept) for shown, real in resolved]
+        kept = Kept()
+        self._files = [_File(shown, real, kept, metadata) for shown, real in resolved]
         self.truncated = any(item.truncated for item in self._files)
         self.topics: dict[str, TopicInfo] = {}
         self.metadata: dict[str, dict[str, str]] = {}

@@ -28,9 +28,10 @@ import numpy as np
 import numpy.typing as npt
 
 from orient_traj.bag.writer import BagWriter, FLUSH_INTERVAL
-from orient_traj.errors import clip, fail, OrientationError, printable, shown
+from orient_traj.errors import clip_printable, fail, OrientationError, shown
 from orient_traj.rotations.kinds import to_quaternion
 from orient_traj.text import format_orientation, parse_orientation
+from orient_traj.trajectory import MAX_DURATION, MAX_SAMPLES
 from rclpy.qos import QoSProfile
 
 #: The name of a retarget record is this followed by its number (1, 2, ... per run).
@@ -45,6 +46,12 @@ _WHOLE_TEXT = re.compile(r'-?[0-9]{1,30}')
 _NUMBER_SUFFIX = re.compile(r'[1-9][0-9]{0,18}')
 # The longest number text read back: a repr float takes at most 24 characters.
 _MAX_NUMBER_CHARS = 64
+#: The latest time a record holds, ns (a bag's times are unsigned 64-bit integers), and the
+#: largest sample index of a run's stream.
+MAX_NS = 2 ** 64 - 1
+MAX_SAMPLE = 2 ** 63 - 1
+#: The longest latency or wait a record holds, ms: the span of a bag's times.
+MAX_MS = 2 ** 64 / 1e6
 
 
 class Retarget(NamedTuple):
@@ -157,13 +164,16 @@ class Recorder(BagWriter):
             self.add_topic(name, type_name, qos)
 
 
-def _whole(name: str, value: object, least: int) -> int:
+def _whole(name: str, value: object, least: int, most: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
         fail(name, f'must be an integer >= {least}', shown(value))
+    if most is not None and value > most:
+        fail(name, f'must be an integer from {least} to {most}', shown(value))
     return int(value)
 
 
-def _finite(name: str, value: object, least: float = -math.inf) -> float:
+def _finite(name: str, value: object, least: float = -math.inf,
+            most: float = math.inf) -> float:
     number = float('nan')
     if not isinstance(value, (bool, str)):
         try:
@@ -173,6 +183,9 @@ def _finite(name: str, value: object, least: float = -math.inf) -> float:
     if not math.isfinite(number) or number < least:
         rule = 'must be a finite number' + (f' >= {least:g}' if least > -math.inf else '')
         fail(name, rule, shown(value))
+    if number > most or (least == -math.inf and number < -most):
+        span = f'{-most:g} to {most:g}' if least == -math.inf else f'{least:g} to {most:g}'
+        fail(name, f'must be a finite number from {span}', shown(value))
     return number
 
 
@@ -245,7 +258,9 @@ def retarget_record(number: int, *, source: str, received_ns: int, stamp_ns: int
         A ``ValueError`` naming the input: an integer that is not one (or below its least
         value: 1 for ``number`` and ``samples``, 0 for the others), a number or vector that
         is not finite, a quaternion that is not unit, goal text that does not parse, an
-        unknown source.
+        unknown source; a value past what a run holds (times above :data:`MAX_NS` ns, a
+        ``sample`` above :data:`MAX_SAMPLE`, ``samples`` above a plan's 2,000,000, a latency
+        or wait beyond :data:`MAX_MS` ms, a ``duration`` above a plan's 1e6 s).
 
     Examples
     --------
@@ -271,35 +286,36 @@ def retarget_record(number: int, *, source: str, received_ns: int, stamp_ns: int
     record = {
         'number': str(number),
         'source': source,
-        'received_ns': str(_whole('received_ns', received_ns, 0)),
-        'stamp_ns': str(_whole('stamp_ns', stamp_ns, 0)),
-        'sample': str(_whole('sample', sample, 0)),
-        'latency_ms': '%.3f' % _finite('latency_ms', latency_ms),
-        'waited_ms': '%.3f' % _finite('waited_ms', waited_ms, 0.0),
+        'received_ns': str(_whole('received_ns', received_ns, 0, MAX_NS)),
+        'stamp_ns': str(_whole('stamp_ns', stamp_ns, 0, MAX_NS)),
+        'sample': str(_whole('sample', sample, 0, MAX_SAMPLE)),
+        'latency_ms': '%.3f' % _finite('latency_ms', latency_ms, most=MAX_MS),
+        'waited_ms': '%.3f' % _finite('waited_ms', waited_ms, 0.0, MAX_MS),
         'from_orientation': format_orientation(start),
         'from_velocity': _vector_text('velocity', velocity),
         'from_acceleration': _vector_text('acceleration', acceleration),
         'goal': goal_text,
-        'duration': repr(_finite('duration', duration, 0.0)),
-        'samples': str(_whole('samples', samples, 1)),
+        'duration': repr(_finite('duration', duration, 0.0, MAX_DURATION)),
+        'samples': str(_whole('samples', samples, 1, MAX_SAMPLES)),
     }
     return f'{RETARGET_PREFIX}{number}', record
 
 
-def _read_whole(key: str, text: str, least: int) -> int:
+def _read_whole(key: str, text: str, least: int, most: int) -> int:
     if not _WHOLE_TEXT.fullmatch(text):
         fail(key, f'must be an integer >= {least}', shown(text))
-    return _whole(key, int(text), least)
+    return _whole(key, int(text), least, most)
 
 
-def _read_finite(key: str, text: str, least: float = -math.inf) -> float:
+def _read_finite(key: str, text: str, least: float = -math.inf,
+                 most: float = math.inf) -> float:
     try:
         number = float(text) if len(text) <= _MAX_NUMBER_CHARS else math.nan
     except ValueError:
         number = math.nan
     if not math.isfinite(number):
         fail(key, 'must be a finite number', shown(text))
-    return _finite(key, number, least)
+    return _finite(key, number, least, most)
 
 
 def _read_vector(key: str, text: str) -> tuple[float, float, float]:
@@ -315,20 +331,20 @@ def _read_retarget(number: int, record: Mapping[str, str]) -> Retarget:
     if missing:
         others = f' (and {", ".join(missing[1:])})' if len(missing) > 1 else ''
         fail(missing[0], 'must be a key of a retarget record', f'missing{others}')
-    if _read_whole('number', record['number'], 1) != number:
+    if _read_whole('number', record['number'], 1, MAX_SAMPLE) != number:
         fail('number', f'must be the number in the name, {number}', shown(record['number']))
     if record['source'] not in RETARGET_SOURCES:
         fail('source', f'must be one of {", ".join(RETARGET_SOURCES)}', shown(record['source']))
     return Retarget(
-        number, record['source'], _read_whole('received_ns', record['received_ns'], 0),
-        _read_whole('stamp_ns', record['stamp_ns'], 0),
-        _read_whole('sample', record['sample'], 0),
-        _read_finite('latency_ms', record['latency_ms']), record['from_orientation'],
+        number, record['source'], _read_whole('received_ns', record['received_ns'], 0, MAX_NS),
+        _read_whole('stamp_ns', record['stamp_ns'], 0, MAX_NS),
+        _read_whole('sample', record['sample'], 0, MAX_SAMPLE),
+        _read_finite('latency_ms', record['latency_ms'], most=MAX_MS), record['from_orientation'],
         _read_vector('from_velocity', record['from_velocity']),
         _read_vector('from_acceleration', record['from_acceleration']), record['goal'],
-        _read_finite('duration', record['duration'], 0.0),
-        _read_whole('samples', record['samples'], 1),
-        _read_finite('waited_ms', record.get('waited_ms', '0'), 0.0))
+        _read_finite('duration', record['duration'], 0.0, MAX_DURATION),
+        _read_whole('samples', record['samples'], 1, MAX_SAMPLES),
+        _read_finite('waited_ms', record.get('waited_ms', '0'), 0.0, MAX_MS))
 
 
 def read_retargets(metadata: Mapping[str, Mapping[str, str]]
@@ -362,6 +378,6 @@ def read_retargets(metadata: Mapping[str, Mapping[str, str]]
                      f'ends in {shown(suffix)}')
             found.append(_read_retarget(int(suffix), metadata[name]))
         except OrientationError as err:
-            problems.append(f'metadata {clip(printable(name))}: {err}')
+            problems.append(f'metadata {clip_printable(name)}: {err}')
     found.sort(key=lambda retarget: retarget.number)
     return found, problems

@@ -452,7 +452,7 @@ class Player:
         for target in self.remap.values():
             check_topic_name('remap', target)
         self._rcl_args = _rcl_args(ros_args)
-        self.reader = BagReader(bag)
+        self.reader = BagReader(bag, metadata=False)  # its metadata records are never used
         if self.reader.truncated and self.reader.message_count == 0:
             raise BagError(f'{self.reader.path}: truncated before its first complete chunk: no '
                            'message is readable (orient-traj info --reindex keeps what is)')

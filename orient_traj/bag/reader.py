@@ -534,9 +534,9 @@ class _File:
 
     def _keep_metadata(self, record, length, offset):
         """Keep a metadata record (the first of its name) if the bag's stay within the bound."""
-        self._kept.read_metadata(self._label, 'metadata', offset,
-                                 metadata_cost(length, len(record.metadata)))
-        self._metadata_cost += metadata_cost(length, len(record.metadata))
+        cost = metadata_cost(length, len(record.metadata))
+        self._kept.read_metadata(self._label, 'metadata', offset, cost)
+        self._metadata_cost += cost
         self.metadata.setdefault(record.name, dict(record.metadata))
 
     def _define(self, record, offset, length, where=''):

@@ -177,6 +177,9 @@ def test_live_start_goal_gizmo_and_a_refused_parameter(page, node):
     ui.view(page, 'Live')
     wait_until(lambda: 'Connected to' in page.get_by_text('Connected to').first.inner_text()
                if page.get_by_text('Connected to').count() else False, 'the node found', 60)
+    # The listener must have found the node's publisher first, or the short run is missed.
+    topic = f'{NAMESPACE}/orient_traj/orientation'
+    node.spin_until(lambda: node.node.count_publishers(topic) > 0, 'the stream discovered', 60)
     ui.button(page, 'Start').click()
     _answer(page, '~/start')
     node.spin_until(lambda: len(node.received) >= 51, 'a whole run')

@@ -307,9 +307,11 @@ class _Superseded(Exception):
 class Request:
     """A goal to follow: where it came from, when, and (once done) what became of it."""
 
-    def __init__(self, goal, source, received_ns, arrived):
+    def __init__(self, goal, source, received_ns, arrived, frame=''):
         self.goal, self.source, self.received_ns, self.arrived = goal, source, received_ns, \
             arrived
+        # The goal's header.frame_id (empty: any).
+        self.frame = frame
         self.success = None
         self.message = ''
         self.done = threading.Event()
@@ -351,9 +353,14 @@ class Follower:
                                        daemon=True)
         self.thread.start()
 
-    def follow(self, goal, source, received_ns):
-        """Queue `goal` (unit x, y, z, w) to follow, in place of any not yet planned."""
-        request = Request(goal, source, received_ns, time.monotonic())
+    def follow(self, goal, source, received_ns, frame=''):
+        """
+        Queue `goal` (unit x, y, z, w) to follow, in place of any not yet planned.
+
+        `frame`: the goal's frame id (empty: any), checked again if a new run is started
+        for it.
+        """
+        request = Request(goal, source, received_ns, time.monotonic(), frame)
         with self._lock:
             previous, self._request = self._request, request
         if previous is not None:
@@ -415,7 +422,7 @@ class Follower:
         node = self._node
         run = node._run
         if run is None or run.end is not None or not run.thread.is_alive():
-            return node.start_run(goal=request.goal, source=request.source)
+            return self._start(request)
         # The run keeps its grid, frame and mode; the limits and duration are the current.
         values = dict(node.values(), rate=run.values['rate'], mode=run.values['mode'],
                       frame_id=run.values['frame_id'])
@@ -470,6 +477,14 @@ class Follower:
         """Follow the goal with a new run where `run` has completed; else say why not."""
         if run.end != 'completed':
             raise RunError(f'run {run.number} {run.end} first: the goal is not followed')
+        return self._start(request)
+
+    def _start(self, request):
+        """Start a run to the goal; a goal's frame, checked against a run since ended, again."""
+        frame_id = self._node.values()['frame_id']
+        if request.frame and request.frame != frame_id:
+            fail('~/goal', f'header.frame_id must be empty or {shown(frame_id)}',
+                 shown(request.frame))
         return self._node.start_run(goal=request.goal, source=request.source)
 
     @staticmethod

@@ -1,4 +1,5 @@
 """The orient_traj ROS 2 node, wired: its topics, services, clock, runs and ~/plan helper."""
+import math
 import os
 import threading
 import time
@@ -56,6 +57,9 @@ FOLLOWED_TRACE_POINTS = 250
 DIAGNOSTICS_PERIOD_S = 1.0
 # How long ~/start waits for a goal it asked to follow to be planned, s.
 FOLLOW_TIMEOUT_S = 5.0
+# Bad goals are said at most once in this long, s, each line with the count of those dropped
+# since the last one: a publisher gone wrong may send thousands a second.
+DROPPED_PERIOD_S = 1.0
 GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -162,6 +166,11 @@ class OrientTrajNode(parameters.Gate, Node):
         self._recorder = None
         self._runs = 0
         self._waiting_for_clock = False
+        #: Bad goals dropped since the node started (see goal_dropped).
+        self.goals_dropped = 0
+        # Those dropped since the last line said one, and when it was said (monotonic s).
+        self._dropped_unsaid = 0
+        self._dropped_said = -math.inf
         # ~/plan is answered by a child process: see plan_server for why.
         self._plan_server = PlanServer(
             self.resolve_service_name('~/plan'), self.get_name(), self.get_namespace(),
@@ -517,12 +526,32 @@ class OrientTrajNode(parameters.Gate, Node):
     def goal_callback(self, msg):
         """Follow a goal from ~/goal: from the current state while a run streams."""
         received = self.get_clock().now().nanoseconds
+        # The frame of the run streaming, whatever frame_id has been set to since it began.
+        run = self._run
+        frame_id = (run.values['frame_id'] if run is not None and run.end is None
+                    else self.get_parameter('frame_id').value)
         try:
-            goal = goal_of(msg, self.get_parameter('frame_id').value)
+            goal = goal_of(msg, frame_id)
         except ot.OrientationError as err:
-            self.get_logger().warning(f'goal dropped: {err}')
+            self.goal_dropped(err)
             return
-        self._follower.follow(goal, 'goal', received)
+        self._follower.follow(goal, 'goal', received, msg.header.frame_id)
+
+    def goal_dropped(self, err):
+        """
+        Count a bad goal; say it unless one was said within `DROPPED_PERIOD_S`.
+
+        A line said after others were held back ends with how many were.
+        """
+        self.goals_dropped += 1
+        now = time.monotonic()
+        if now - self._dropped_said < DROPPED_PERIOD_S:
+            self._dropped_unsaid += 1
+            return
+        held, self._dropped_unsaid, self._dropped_said = self._dropped_unsaid, 0, now
+        self.get_logger().warning(
+            f'goal dropped: {err}' + (f' ({held} more dropped since the last line)' if held
+                                      else ''))
 
     def publish_diagnostics(self):
         """Publish the stream's health on /diagnostics (README, Diagnostics)."""
@@ -555,6 +584,7 @@ class OrientTrajNode(parameters.Gate, Node):
             'max_lateness_ms': f'{(run.max_lateness_ns if run is not None else 0) / 1e6:.3f}',
             'retargets': str(run.retargets if run is not None else 0),
             'goals_superseded': str(self._follower.superseded),
+            'goals_dropped': str(self.goals_dropped),
             'recording': recording,
         }
         status = DiagnosticStatus(level=level, name=f'orient_traj: {self.get_name()}',

@@ -16,7 +16,7 @@ from orient_traj.bag import writer as writer_module
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import BagWriter
 from orient_traj.ros import arguments, messages, parameters
-from orient_traj.ros.node import OrientTrajNode
+from orient_traj.ros.node import DROPPED_PERIOD_S, OrientTrajNode
 from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import Log
@@ -518,3 +518,89 @@ def test_the_node_reports_what_a_full_disk_kept(running, tmp_path, monkeypatch):
     lost = int(line.rsplit('; ', 1)[1].split()[0])
     # 1001 samples on three topics, the path and the markers.
     assert held + lost == 3 * 1001 + 2 and lost > 0, line
+
+
+# ---------------------------------------------------------------- ~/goal floods and frames
+
+def _goal(x, y, z, w, frame='world'):
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = x, y, z, w
+    return msg
+
+
+class _Kept:
+    """A stand-in for the /diagnostics publisher: keeps what is published."""
+
+    def __init__(self):
+        self.published = []
+
+    def publish(self, msg):
+        self.published.append(msg)
+
+
+def _diagnostic_values(node, monkeypatch):
+    kept = _Kept()
+    monkeypatch.setattr(node, '_diagnostics', kept)
+    node.publish_diagnostics()
+    monkeypatch.undo()
+    (status,) = kept.published[-1].status
+    return {pair.key: pair.value for pair in status.values}
+
+
+def test_a_flood_of_bad_goals_is_a_few_lines_that_count_the_rest(running, monkeypatch):
+    """Bad goals for 2.5 s: a line a second at most, each counting those held back since."""
+    node = running.node
+    before = int(_diagnostic_values(node, monkeypatch)['goals_dropped'])
+    wait(lambda: time.monotonic() - node._dropped_said > DROPPED_PERIOD_S,
+         'a line of an earlier drop to be a period old')
+    flood = _goal(0.5, 0.0, 0.0, 0.5)
+    sent = 0
+    began = time.monotonic()
+    while time.monotonic() - began < 2.5:
+        node.goal_callback(flood)
+        sent += 1
+    # The period past, the next bad goal is said, with the count of the flood's rest.
+    wait(lambda: time.monotonic() - node._dropped_said > DROPPED_PERIOD_S, 'the period to pass')
+    node.goal_callback(_goal(0.25, 0.0, 0.0, 0.25))
+    sent += 1
+    (last,) = running.logged('x=0.25, y=0.0')
+    with running.lock:
+        lines = [m.msg for m in running.logs if 'goal dropped' in m.msg and 'x=0.5,' in m.msg]
+    assert sent > 100
+    # One at the flood's start, then one a second at most.
+    assert 1 <= len(lines) <= 4, len(lines)
+    assert lines[0] == ('goal dropped: ~/goal: pose.orientation must be a unit quaternion '
+                        '(|norm - 1| <= 0.01): x=0.5, y=0.0, z=0.0, w=0.5 (norm 0.707107)')
+    said = 1
+    for line in lines[1:] + [last]:
+        one_short_line(line)
+        assert line.startswith('goal dropped: ~/goal: pose.orientation must be a unit'), line
+        assert line.endswith(' more dropped since the last line)'), line
+        said += 1 + int(line.rsplit('(', 1)[1].split()[0])
+    assert said == sent
+    assert int(_diagnostic_values(node, monkeypatch)['goals_dropped']) - before == sent
+
+
+def test_a_goal_is_checked_against_the_frame_of_the_run_streaming(running):
+    """frame_id set mid-run: the run's frame is the goal's, until a new run takes the new one."""
+    node = running.node
+    assert node.set_parameters_atomically(
+        [Parameter('mode', value='loop'), Parameter('duration', value=2.0)]).successful
+    try:
+        answer = running.start()
+        assert answer.success, answer.message
+        number = node._run.number
+        assert node.set_parameters([Parameter('frame_id', value='base')])[0].successful
+        dropped = node.goals_dropped
+        node.goal_callback(_goal(0.0, 0.0, 0.0, 1.0, frame='base'))
+        assert node.goals_dropped == dropped + 1
+        node.goal_callback(_goal(0.0, 0.0, 0.7071068, 0.7071068, frame='world'))
+        (line,) = running.logged(f'run {number} follows quaternion(0, 0, 0.70710678')
+        assert node._run.number == number and node._run.values['frame_id'] == 'world'
+    finally:
+        node.stop_run()
+        node.set_parameters_atomically(
+            [Parameter('mode', value='once'), Parameter('duration', value=0.05),
+             Parameter('frame_id', value='world')])

@@ -310,7 +310,8 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
          rate: float | None = None, euler_seq: str | None = None, orthonormalize: bool = False,
          max_velocity: float | None = None, max_acceleration: float | None = None,
          max_jerk: float | None = None, initial_velocity: npt.ArrayLike | None = None,
-         initial_acceleration: npt.ArrayLike | None = None) -> Trajectory:
+         initial_acceleration: npt.ArrayLike | None = None,
+         max_duration: float = MAX_DURATION, max_samples: int = MAX_SAMPLES) -> Trajectory:
     """
     Plan an orientation trajectory from ``start`` through ``waypoints`` to ``goal``.
 
@@ -346,6 +347,12 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     initial_velocity, initial_acceleration : array_like, shape (3,), optional, keyword-only
         ω (rad/s) and α (rad/s²) of the first sample, parent frame (default rest). Only
         ``spline`` starts moving, timed as a whole (profile ``linear``).
+    max_duration : float, keyword-only
+        s: the longest least time accepted (at most ``MAX_DURATION``); found before any
+        sample is made.
+    max_samples : int, keyword-only
+        The most samples accepted (at most ``MAX_SAMPLES``), checked before the samples are
+        made.
 
     Returns
     -------
@@ -392,17 +399,22 @@ def plan(start: str | npt.ArrayLike, goal: str | npt.ArrayLike, *,
     seq = _euler_sequence(keys, euler_seq) if method == 'lin_euler' else None
     path = _Path(method, profile, quats, keys, seq, limits, state)
 
+    max_duration = min(max_duration, MAX_DURATION)
+    max_samples = min(max_samples, MAX_SAMPLES)
     if least:
         bound = path.least_bound()
-        if bound > MAX_DURATION:
-            _too_long(f'at least {bound:.3g} s with {_set_limits(limits)}')
+        if bound > max_duration:
+            _too_long(f'at least {bound:.3g} s with {_set_limits(limits)}', max_duration)
         span, phases = path.least_time(rate)
-        if span > MAX_DURATION or span * rate >= MAX_SAMPLES:
+        if span > max_duration or span * rate >= max_samples:
             _too_long(f'{span:.6g} s at {rate:g} Hz (raise the limits or lower the rate)',
-                      f' and {MAX_SAMPLES} samples')
+                      max_duration, f' and {max_samples} samples')
         t, span, rate = sample_times(None, span, rate)
     else:
         t, span, rate = sample_times(samples, duration, rate)
+        if len(t) > max_samples:
+            fail('duration', f'duration·rate + 1 must be at most {max_samples} samples',
+                 f'{span:g} s × {rate:g} Hz = {len(t)} samples')
         phases = path.phases(span)
     for _ in range(8):
         q, omega, alpha, jerk, defect, det, seg, local = path.sample(t, span, phases)
@@ -502,10 +514,11 @@ def _set_limits(limits):
     return ', '.join(f'{name}={value:g}' for name, value in limits.items() if value is not None)
 
 
-def _too_long(value, also=''):
-    """Refuse a least time beyond ``MAX_DURATION`` (and ``also``), shown as ``value``."""
-    fail('duration', f'the least time must be at most {limit_text(MAX_DURATION)} s{also}',
-         value)
+def _too_long(value, most=MAX_DURATION, also=''):
+    """Refuse a least time beyond `most` s (and ``also``), shown as ``value``."""
+    written = f'{most:g}'
+    fail('duration', 'the least time must be at most '
+         f'{limit_text(most) if "e" in written else written} s{also}', value)
 
 
 def _on_grid(span, rate):

@@ -1,5 +1,6 @@
 """The node's parameters: declarations, descriptors, the gate every set passes, the plan."""
 import array
+import contextlib
 import math
 import threading
 import warnings
@@ -376,7 +377,7 @@ def plan(values, *, start=None, goal=None, current=None):
     if start is None and values['start'].strip() == CURRENT:
         start = np.array([0.0, 0.0, 0.0, 1.0]) if current is None else current
     # catch_warnings swaps process-wide state: one plan at a time across executor threads.
-    with _PLANNING, warnings.catch_warnings(record=True) as caught:
+    with _PLANNING, warnings.catch_warnings(record=True) as caught, _goal_named(goal):
         warnings.simplefilter('always')
         traj = ot.plan(
             values['start'] if start is None else start,
@@ -391,8 +392,22 @@ def plan(values, *, start=None, goal=None, current=None):
             max_velocity=values['max_velocity'] or None,
             max_acceleration=values['max_acceleration'] or None,
             max_jerk=values['max_jerk'] or None,
+            max_duration=MAX_DURATION,
         )
     return traj, list(dict.fromkeys(str(w.message) for w in caught))
+
+
+@contextlib.contextmanager
+def _goal_named(goal):
+    """Word a least time past 24 h as a goal followed mid-run is: it is the goal's reach."""
+    try:
+        yield
+    except ot.OrientationError as err:
+        name, rule, value = (str(err).split(': ', 2) + ['', ''])[:3]
+        if goal is None or name != 'duration' or not rule.startswith('the least time must'):
+            raise
+        fail('goal', f'must be reachable within {MAX_DURATION:g} s (24 h) within the limits',
+             value)
 
 
 def declare(node, shared):

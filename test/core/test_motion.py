@@ -633,6 +633,37 @@ def test_least_time_refuses_samples_and_a_bad_rate():
         'rate: must be a finite number > 0: -1.0'
 
 
+def test_a_tighter_bound_on_duration_and_samples_refuses_before_sampling(monkeypatch):
+    """max_duration and max_samples refuse from the duration alone: no sample is made."""
+    sample = trajectory._Path.sample
+
+    def dense_only(path, t, *args):
+        # The least-time search's own dense samples, not the plan's.
+        assert len(t) <= 2 * trajectory.DENSE_SAMPLES, 'the plan was sampled'
+        return sample(path, t, *args)
+
+    monkeypatch.setattr(trajectory._Path, 'sample', dense_only)
+    turn = ('rpy(0, 0, 0)', 'rpy(0, 0, 3)')
+    with pytest.raises(ot.OrientationError, match=re.escape(
+            'duration: the least time must be at most 86400 s: at least 1e+05 s with '
+            'max_velocity=3e-05')):
+        ot.plan(*turn, rate=10.0, max_velocity=3e-5, max_duration=86400.0)
+    # Within the bound of the turn at max_velocity, past it with the time to speed up.
+    with pytest.raises(ot.OrientationError, match=re.escape(
+            'duration: the least time must be at most 86400 s and 2000000 samples: 870')
+            + r'\d\d s at 10 Hz'):
+        ot.plan(*turn, rate=10.0, max_velocity=3 / 86000, max_acceleration=3 / 86000 / 1000,
+                profile='trapezoidal', max_duration=86400.0)
+    with pytest.raises(ot.OrientationError, match=re.escape(
+            'duration: the least time must be at most 1e6 s and 1000 samples: 100000 s at 10 Hz')):
+        ot.plan(*turn, rate=10.0, max_velocity=3e-5, max_samples=1000)
+    with pytest.raises(ot.OrientationError, match=re.escape(
+            'duration: duration·rate + 1 must be at most 1000 samples: 100 s × 10 Hz = 1001')):
+        ot.plan(*turn, duration=100.0, rate=10.0, max_samples=1000)
+    monkeypatch.undo()
+    assert len(ot.plan(*turn, duration=99.9, rate=10.0, max_samples=1000)) == 1000
+
+
 @pytest.mark.parametrize('method', ot.METHODS)
 @pytest.mark.parametrize('limit', [5e-324, 1e-300, 1e-20])
 def test_a_least_time_beyond_the_longest_duration_is_one_line(method, limit):

@@ -604,3 +604,35 @@ def test_a_goal_is_checked_against_the_frame_of_the_run_streaming(running):
         node.set_parameters_atomically(
             [Parameter('mode', value='once'), Parameter('duration', value=0.05),
              Parameter('frame_id', value='world')])
+
+
+def test_an_idle_goal_past_24_hours_is_refused_as_one_mid_run_is(running):
+    """From rest, a goal the limits reach only after 24 h starts no run: the mid-run bound."""
+    node = running.node
+    here = node.current()
+    if here is None:
+        assert running.start().success
+        wait(lambda: node._run is None or node._run.end is not None, 'the run to end')
+        here = node.current()
+    x, y, z, w = map(float, here)
+    # Half a turn from where the last run ended: pi / 3e-5 = 104,720 s at max_velocity.
+    far = (w, -z, y, -x)
+    text = f'quaternion({x!r}, {y!r}, {z!r}, {w!r})'
+    before = node._runs
+    assert node.set_parameters_atomically(
+        [Parameter('start', value=text), Parameter('goal', value=text),
+         Parameter('rate', value=10.0), Parameter('duration', value=0.0),
+         Parameter('max_velocity', value=3e-5)]).successful
+    try:
+        node.goal_callback(_goal(*far))
+        (line,) = running.logged('goal from ~/goal refused: ')
+        assert one_short_line(line).startswith(
+            'goal from ~/goal refused: goal: must be reachable within 86400 s (24 h) within '
+            'the limits: '), line
+        assert node._runs == before
+    finally:
+        node.set_parameters_atomically(
+            [Parameter('start', value=parameters.default('start').value),
+             Parameter('goal', value=parameters.default('goal').value),
+             Parameter('max_velocity', value=0.0), Parameter('rate', value=100.0),
+             Parameter('duration', value=0.05)])

@@ -46,6 +46,7 @@ from orient_traj.bag import schema
 from orient_traj.bag.errors import BagError
 from orient_traj.bag.metadata import bag_metadata, dump_yaml, write_metadata_yaml
 from orient_traj.bag.qos import qos_to_dict
+from orient_traj.errors import shown_path
 from rclpy.qos import QoSProfile
 
 #: Seconds between forced chunk ends: the most a SIGKILL can lose.
@@ -116,7 +117,7 @@ class _Stream:
 
 def _describe(err: BaseException) -> str:
     if isinstance(err, OSError) and err.strerror:
-        where = f' ({err.filename})' if err.filename else ''
+        where = f' ({shown_path(err.filename)})' if err.filename else ''
         return f'{err.strerror}{where}'
     return f'{type(err).__name__}: {err}'
 
@@ -230,8 +231,8 @@ class BagWriter:
             # MCAP times are unsigned: drop this message, keep recording, say so once.
             if not self._bad_stamp_reported:
                 self._bad_stamp_reported = True
-                self._report(f'recording {self.path}: dropped a message on {topic} stamped '
-                             f'{stamp_ns} ns: stamps must be in [0, 2^64) ns')
+                self._report(f'recording {shown_path(self.path)}: dropped a message on {topic} '
+                             f'stamped {stamp_ns} ns: stamps must be in [0, 2^64) ns')
             return
         self._put((self._write_message, entry, data, stamp_ns))
 
@@ -318,8 +319,8 @@ class BagWriter:
             self._lost += topic.pending
             topic.pending = 0
         self.error = err
-        self._report(f'recording {self.path}: {_describe(err)}; streaming goes on without '
-                     'recording')
+        self._report(f'recording {shown_path(self.path)}: {_describe(err)}; streaming goes on '
+                     'without recording')
 
     @property
     def _mcap(self) -> Writer:

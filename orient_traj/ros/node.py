@@ -11,7 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.recorder import Recorder
-from orient_traj.errors import clip
+from orient_traj.errors import clip, shown_path
 from orient_traj.ros import messages, parameters, realtime
 from orient_traj.ros.follow import Follower, goal_of
 from orient_traj.ros.parameters import StartupError
@@ -381,7 +381,8 @@ class OrientTrajNode(parameters.Gate, Node):
             message += f', to the goal from {"~/goal" if source == "goal" else "~/start"}'
             self.followed(goal)
         if run.recorder is not None:
-            message += (f', recording to {run.recorder.path}' if run.recorder.error is None
+            message += (f', recording to {shown_path(run.recorder.path)}'
+                        if run.recorder.error is None
                         else ', not recording (see the error above)')
         self.get_logger().info(message)
         return message

@@ -8,7 +8,7 @@ logger, so that a test can drive it with a fake clock and a list.
 import threading
 
 import orient_traj as ot
-from orient_traj.errors import clip
+from orient_traj.errors import clip, shown_path
 from orient_traj.ros import messages
 
 NS_PER_S = messages.NS_PER_S
@@ -380,7 +380,7 @@ class Streamer:
         recorder = self.recorder
         if recorder is not None:
             line = (f'run {self.number} recorded {recorder.message_count} messages in '
-                    f'{recorder.path}')
+                    f'{shown_path(recorder.path)}')
             if recorder.error is None:
                 logger.info(line)
             else:

@@ -636,3 +636,26 @@ def test_an_idle_goal_past_24_hours_is_refused_as_one_mid_run_is(running):
              Parameter('goal', value=parameters.default('goal').value),
              Parameter('max_velocity', value=0.0), Parameter('rate', value=100.0),
              Parameter('duration', value=0.05)])
+
+
+def test_control_characters_in_record_dir_are_escaped_in_the_log_and_answer(running, tmp_path):
+    """A record_dir that would colour the terminal and forge a line is said escaped."""
+    node = running.node
+    odd = tmp_path / 'r\x1b[31mX\nFAKE'
+    blocked = tmp_path / 'f\x1b[2J'
+    blocked.write_text('a file, not a directory')
+    try:
+        for record_dir, said, answered in ((odd, 'recorded 20 messages in ', 'recording to '),
+                                           (blocked / 'bags', 'recording ', None)):
+            assert node.set_parameters(
+                [Parameter('record_dir', value=str(record_dir))])[0].successful
+            answer = running.start()
+            assert answer.success, answer.message
+            if answered:
+                assert answered + errors.printable(record_dir) in one_short_line(answer.message)
+            wait(lambda: node._run is None or node._run.end is not None, 'the run to end')
+            (line,) = running.logged(said + errors.printable(record_dir))
+            for text in (answer.message, line):
+                assert '\x1b' not in text and '\n' not in text, repr(text)
+    finally:
+        node.set_parameters([Parameter('record_dir', value='')])

@@ -1,7 +1,10 @@
 """The exceptions of orient_traj: one base class for every bad input, and how values are shown."""
 import array
+import contextlib
+import contextvars
 import reprlib
-from typing import NoReturn
+from typing import Iterator, NoReturn
+import warnings
 
 import numpy as np
 
@@ -13,6 +16,51 @@ ONE_LINE = 10**6
 
 class OrientationError(ValueError):
     """Bad input: the message names the input, the rule and the measured value."""
+
+
+_COLLECTED: 'contextvars.ContextVar[list[str] | None]' = contextvars.ContextVar(
+    'orient_traj_collected_warnings', default=None)
+
+
+def warn(message: str, stacklevel: int = 2) -> None:
+    """
+    Warn with a `UserWarning`; within `collected_warnings`, keep `message` for its caller.
+
+    Parameters
+    ----------
+    message : str
+        The warning, one line.
+    stacklevel : int, optional
+        As for `warnings.warn`, counted from the caller of `warn`.
+
+    """
+    kept = _COLLECTED.get()
+    if kept is None:
+        warnings.warn(message, UserWarning, stacklevel=stacklevel + 1)
+    else:
+        kept.append(message)
+
+
+@contextlib.contextmanager
+def collected_warnings() -> Iterator[list[str]]:
+    """
+    Collect the warnings of `warn` made in this thread (this context) instead of warning.
+
+    Unlike `warnings.catch_warnings`, which swaps the process's filters, it neither sees
+    another thread's warnings nor changes what they do.
+
+    Yields
+    ------
+    list of str
+        The messages, in the order they were made.
+
+    """
+    kept: list[str] = []
+    token = _COLLECTED.set(kept)
+    try:
+        yield kept
+    finally:
+        _COLLECTED.reset(token)
 
 
 def fail(name: str, rule: str, value: str) -> NoReturn:

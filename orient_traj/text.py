@@ -2,12 +2,11 @@
 import math
 import re
 from typing import NamedTuple
-import warnings
 
 import numpy as np
 import numpy.typing as npt
 
-from orient_traj.errors import brief, fail, ONE_LINE, OrientationError, real_array
+from orient_traj.errors import brief, fail, ONE_LINE, OrientationError, real_array, warn
 from orient_traj.rotations.kinds import (
     _matrices_to_quaternion, from_quaternion, Kind, parse_kind, to_quaternion)
 from orient_traj.rotations.matrix import ORTHONORMAL_LIMIT
@@ -164,8 +163,8 @@ def parse_spec(text, *, name='orientation', orthonormalize=False):
         q, trans, moved_all = _matrices_to_quaternion(values[None], name, True, orthonormalize)
         quaternion, position, moved = q[0], trans[0], float(moved_all[0])
         if orthonormalize and moved > ORTHONORMAL_LIMIT:
-            warnings.warn(f'{name}: matrix projected onto SO(3), moved by {moved:.4g} '
-                          '(Frobenius)', UserWarning, stacklevel=2)
+            warn(f'{name}: matrix projected onto SO(3), moved by {moved:.4g} (Frobenius)',
+                 stacklevel=2)
     else:
         quaternion = to_quaternion(kind, values, name=name)
     if kind.degrees:

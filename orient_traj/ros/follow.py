@@ -93,7 +93,9 @@ def goal_of(msg, frame_id):
     written = f'x={o.x!r}, y={o.y!r}, z={o.z!r}, w={o.w!r}'
     if not np.isfinite(q).all():
         fail('~/goal', 'pose.orientation must be finite', written)
-    norm = float(np.linalg.norm(q))
+    # Components near the float range overflow the norm: infinite, and refused below.
+    with np.errstate(over='ignore'):
+        norm = float(np.linalg.norm(q))
     if abs(norm - 1) > UNIT_TOLERANCE:
         fail('~/goal', f'pose.orientation must be a unit quaternion (|norm - 1| <= '
              f'{UNIT_TOLERANCE:g})', f'{written} (norm {norm:.6g})')

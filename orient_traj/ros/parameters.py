@@ -2,12 +2,10 @@
 import array
 import contextlib
 import math
-import threading
-import warnings
 
 import numpy as np
 import orient_traj as ot
-from orient_traj.errors import clip, fail, printable, shown
+from orient_traj.errors import clip, collected_warnings, fail, printable, shown
 from orient_traj.ros import compat
 from orient_traj.text import MAX_TEXT
 from orient_traj.trajectory import LIMITS as PLAN_LIMITS, MAX_WAYPOINTS
@@ -31,7 +29,6 @@ MAX_PATH = 4095
 # many, the rest counted in one line: such a section may hold thousands.
 MAX_IGNORED_LOGGED = 10
 
-_PLANNING = threading.Lock()
 _STRING = ParameterType.PARAMETER_STRING
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _BOOL = ParameterType.PARAMETER_BOOL
@@ -376,9 +373,9 @@ def plan(values, *, start=None, goal=None, current=None):
     check(values)
     if start is None and values['start'].strip() == CURRENT:
         start = np.array([0.0, 0.0, 0.0, 1.0]) if current is None else current
-    # catch_warnings swaps process-wide state: one plan at a time across executor threads.
-    with _PLANNING, warnings.catch_warnings(record=True) as caught, _goal_named(goal):
-        warnings.simplefilter('always')
+    # The core's warnings of this call only (not another thread's), and numpy's none: its
+    # overflows end in values the core refuses, or in a plan checked finite below.
+    with collected_warnings() as caught, np.errstate(all='ignore'), _goal_named(goal):
         traj = ot.plan(
             values['start'] if start is None else start,
             values['goal'] if goal is None else goal,
@@ -394,7 +391,13 @@ def plan(values, *, start=None, goal=None, current=None):
             max_jerk=values['max_jerk'] or None,
             max_duration=MAX_DURATION,
         )
-    return traj, list(dict.fromkeys(str(w.message) for w in caught))
+    made = (('orientation', traj.quaternions), ('angular velocity', traj.angular_velocity),
+            ('angular acceleration', traj.angular_acceleration))
+    for name, samples in made:
+        bad = np.count_nonzero(~np.isfinite(samples).all(axis=1))
+        if bad:
+            fail('plan', f'its {name} must be finite at every sample', f'{bad} samples are not')
+    return traj, list(dict.fromkeys(caught))
 
 
 @contextlib.contextmanager

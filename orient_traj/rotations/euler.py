@@ -1,9 +1,7 @@
 """Euler angles in all 12 sequences, intrinsic (UPPER) and extrinsic (lower), as scipy."""
-import warnings
-
 import numpy as np
 
-from orient_traj.errors import fail
+from orient_traj.errors import fail, warn as warn_user
 from orient_traj.rotations.quaternion import quaternion_multiply
 
 GIMBAL_LIMIT = 1e-6
@@ -104,8 +102,8 @@ def euler_from_quaternion(seq, q, warn=True):
     near_pi = np.abs(angles[..., 1] - np.pi) <= GIMBAL_LIMIT
     regular = ~(near0 | near_pi)
     if warn and not np.all(regular):
-        warnings.warn('Gimbal lock detected: the third Euler angle is set to zero since '
-                      'the angles are not unique there.', UserWarning, stacklevel=2)
+        warn_user('Gimbal lock detected: the third Euler angle is set to zero since the angles '
+                  'are not unique there.', stacklevel=2)
     angles[..., 0] = np.where(near0, 2 * half_sum, 2 * half_diff * (-1 if extrinsic else 1))
     angles[..., first] = np.where(regular, half_sum - half_diff, angles[..., first])
     third_angle = np.where(regular, half_sum + half_diff, angles[..., third])

@@ -65,7 +65,10 @@ def project_to_rotation(m):
 def orthonormality_defect(m):
     """‖MᵀM − I‖ (Frobenius) of each (..., 3, 3) matrix."""
     m = np.asarray(m, dtype=float)
-    return np.linalg.norm(np.swapaxes(m, -1, -2) @ m - np.eye(3), axis=(-2, -1))
+    # Entries near the float range overflow: the defect is then infinite, and refused.
+    with np.errstate(over='ignore', invalid='ignore'):
+        defect = np.linalg.norm(np.swapaxes(m, -1, -2) @ m - np.eye(3), axis=(-2, -1))
+    return np.where(np.isnan(defect), np.inf, defect)
 
 
 def check_matrix(m, name='matrix', orthonormalize=False):

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import threading
 import time
+import warnings
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
@@ -15,7 +16,7 @@ from orient_traj import errors
 from orient_traj.bag import writer as writer_module
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import BagWriter
-from orient_traj.ros import arguments, messages, parameters
+from orient_traj.ros import arguments, follow as follow_module, messages, parameters
 from orient_traj.ros.node import DROPPED_PERIOD_S, OrientTrajNode
 from orient_traj.ros.spinning import Spinner
 import pytest
@@ -659,3 +660,45 @@ def test_control_characters_in_record_dir_are_escaped_in_the_log_and_answer(runn
                 assert '\x1b' not in text and '\n' not in text, repr(text)
     finally:
         node.set_parameters([Parameter('record_dir', value='')])
+
+
+def test_a_goal_near_the_float_range_is_refused_without_a_numpy_warning():
+    """1e308 components overflow the norm: refused as off unit, numpy says nothing raw."""
+    for values in ((1e308, 0.0, 0.0, 1.0), (1e308, 1e308, 1e308, 1e308)):
+        with warnings.catch_warnings():
+            warnings.simplefilter('error')
+            with pytest.raises(errors.OrientationError, match=r'\(norm inf\)$'):
+                follow_module.goal_of(_goal(*values), 'world')
+    given = {name: parameters.default(name).value for name in parameters.NAMES}
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(errors.OrientationError, match=r'\|RᵀR − I\| = inf'):
+            parameters.plan(dict(given, goal='matrix(1e308, 0, 0, 0, 1, 0, 0, 0, 1)'))
+
+
+def test_the_parameter_check_keeps_its_own_warnings_and_no_other_threads():
+    """A plan's notes are its own; another thread's warnings still reach their filters."""
+    given = {name: parameters.default(name).value for name in parameters.NAMES}
+    given.update(start='matrix(1.01, 0, 0, 0, 1, 0, 0, 0, 1)', orthonormalize=True,
+                 rate=2000.0)
+    stop = threading.Event()
+
+    def foreign():
+        while not stop.is_set():
+            warnings.warn('a warning of another thread', UserWarning)
+            time.sleep(0.0005)
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter('always')
+        thread = threading.Thread(target=foreign)
+        thread.start()
+        try:
+            notes = [parameters.plan(given)[1] for _ in range(5)]
+        finally:
+            stop.set()
+            thread.join()
+    assert all(len(said) == 1 and said[0].startswith('start: matrix projected onto SO(3)')
+               for said in notes), notes
+    messages_seen = {str(w.message) for w in seen}
+    assert 'a warning of another thread' in messages_seen
+    assert not any('projected' in text for text in messages_seen), messages_seen

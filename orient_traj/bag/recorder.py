@@ -156,6 +156,20 @@ class Recorder(BagWriter):
         for name, type_name, qos in topics:
             self.add_topic(name, type_name, qos)
 
+    def discard(self) -> None:
+        """Close the bag, then remove it (its files and directory): a run that never was."""
+        self.close()
+        for name in (self.file_name, 'metadata.yaml'):
+            try:
+                os.remove(os.path.join(self.path, name))
+            except OSError:
+                pass
+        try:
+            # Only if nothing else came to be in it.
+            os.rmdir(self.path)
+        except OSError:
+            pass
+
 
 def _whole(name: str, value: object, least: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:

@@ -409,6 +409,12 @@ class Follower:
             try:
                 request.finish(True, self._follow(request))
             except Exception as err:  # noqa: B902 - the run and the node go on
+                if self._node._shutting_down():
+                    # SIGINT or SIGTERM came while it was followed: no error of the goal's.
+                    self._node._run_logger.info(
+                        f'goal from {_source(request)}: shut down before it was followed')
+                    request.finish(False, 'the node is shutting down')
+                    continue
                 text = refused(err)
                 self._node.get_logger().error(f'goal from {_source(request)} refused: {text}')
                 request.finish(False, text)

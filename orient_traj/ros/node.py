@@ -355,24 +355,32 @@ class OrientTrajNode(parameters.Gate, Node):
             self._end_run('restarted')
             number = self._runs = self._runs + 1
             recorder = None
-            if values['record_dir']:
-                # Before the start is stamped, so that opening the bag does not eat the lead.
-                recorder = Recorder(
-                    os.path.expanduser(values['record_dir']), naming.run_name(), self.topics(),
-                    values, ot.__version__, on_error=lambda text: self._run_logger.error(text))
-            self._recorder = recorder
-            start_ns = self.get_clock().now().nanoseconds + LEAD_NS
-            run = Streamer(number, values, forward, backward, start_ns,
-                           clock=self.get_clock(), publish=self._publish,
-                           logger=self._run_logger, online=self.context.ok, recorder=recorder,
-                           ended=self._run_ended)
-            data = path.stamped(start_ns, run.schedule.stamp(kept))
-            del path  # its buffer, before rclpy and the recorder copy the bytes
-            self._publish('path', data, start_ns)
-            del data
-            self._publish('markers', markers.stamped([start_ns]), start_ns)
-            self._late_reported = 0
-            run.start()
+            try:
+                if values['record_dir']:
+                    # Before the start is stamped, so that opening the bag does not eat the
+                    # lead.
+                    recorder = Recorder(
+                        os.path.expanduser(values['record_dir']), naming.run_name(),
+                        self.topics(), values, ot.__version__,
+                        on_error=lambda text: self._run_logger.error(text))
+                self._recorder = recorder
+                start_ns = self.get_clock().now().nanoseconds + LEAD_NS
+                run = Streamer(number, values, forward, backward, start_ns,
+                               clock=self.get_clock(), publish=self._publish,
+                               logger=self._run_logger, online=self.context.ok,
+                               recorder=recorder, ended=self._run_ended)
+                data = path.stamped(start_ns, run.schedule.stamp(kept))
+                del path  # its buffer, before rclpy and the recorder copy the bytes
+                self._publish('path', data, start_ns)
+                del data
+                self._publish('markers', markers.stamped([start_ns]), start_ns)
+                self._late_reported = 0
+                run.start()
+            except BaseException:
+                # A run that never started (a shutdown under it, say) leaves no bag.
+                if recorder is not None:
+                    recorder.discard()
+                raise
             # Once its thread runs: the follower of goals plans from a running run only.
             self._run = self._last_run = run
         message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
@@ -519,10 +527,18 @@ class OrientTrajNode(parameters.Gate, Node):
                 response.message = self.start_run()
             response.success = True
         except Exception as err:  # noqa: B902 - any failure is the answer, not a silence
-            response.message = refused(err)
             response.success = False
-            self.get_logger().error(f'~/start refused: {response.message}')
+            if self._shutting_down():
+                # SIGINT or SIGTERM came while the run was built: no error of the run's.
+                response.message = 'the node is shutting down'
+                self._run_logger.info('~/start: shut down before the run started')
+            else:
+                response.message = refused(err)
+                self.get_logger().error(f'~/start refused: {response.message}')
         return response
+
+    def _shutting_down(self):
+        return self._closing or not self.context.ok()
 
     def goal_callback(self, msg):
         """Follow a goal from ~/goal: from the current state while a run streams."""

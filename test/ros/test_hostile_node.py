@@ -17,6 +17,7 @@ from orient_traj.bag import writer as writer_module
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import BagWriter
 from orient_traj.ros import arguments, follow as follow_module, messages, parameters
+from orient_traj.ros.compat import RCLError
 from orient_traj.ros.node import DROPPED_PERIOD_S, OrientTrajNode
 from orient_traj.ros.spinning import Spinner
 import pytest
@@ -702,3 +703,30 @@ def test_the_parameter_check_keeps_its_own_warnings_and_no_other_threads():
     messages_seen = {str(w.message) for w in seen}
     assert 'a warning of another thread' in messages_seen
     assert not any('projected' in text for text in messages_seen), messages_seen
+
+
+def test_a_shutdown_while_start_builds_the_run_is_one_info_line_and_no_bag(
+        running, tmp_path, monkeypatch):
+    """SIGINT under ~/start (the path's publisher gone): said as a shutdown, no empty bag."""
+    node = running.node
+
+    def gone(data):
+        raise RCLError("Failed to publish: publisher's context is invalid")
+
+    assert node.set_parameters([Parameter('record_dir', value=str(tmp_path))])[0].successful
+    try:
+        monkeypatch.setattr(node._publishers_by_topic['path'], 'publish', gone)
+        monkeypatch.setattr(node, '_shutting_down', lambda: True, raising=False)
+        answer = node.start_callback(Trigger.Request(), Trigger.Response())
+        monkeypatch.undo()
+        assert not answer.success and answer.message == 'the node is shutting down'
+        (line,) = running.logged('~/start: shut down before the run started')
+        with running.lock:
+            said = [m for m in running.logs if m.msg == line]
+            assert not [m.msg for m in running.logs if 'RCLError' in m.msg]
+        assert said[0].level == Log.INFO
+        assert list(tmp_path.iterdir()) == []
+    finally:
+        node.set_parameters([Parameter('record_dir', value='')])
+    answer = running.start()
+    assert answer.success, answer.message

@@ -626,7 +626,8 @@ class Follower:
             self._path_due = None
             if not followed():
                 return None
-            _, quats, _, _, _ = replan.fill()
+            # A plan of a million samples takes a second to sample: not waited for at a shutdown.
+            _, quats, _, _, _ = node.planned(replan.fill)
             stamps = run.schedule.stamp(np.arange(k, k + replan.count))
             # Under the lock of runs started and stopped: not over a newer run's path.
             with node._control:

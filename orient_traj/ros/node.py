@@ -60,6 +60,10 @@ FOLLOW_TIMEOUT_S = 5.0
 # Bad goals are said at most once in this long, s, each line with the count of those dropped
 # since the last one: a publisher gone wrong may send thousands a second.
 DROPPED_PERIOD_S = 1.0
+# How often a callback waiting for a plan made on a thread of its own looks whether the node
+# is shutting down, s: a plan of 2,000,000 samples takes a second or more, and SIGINT must
+# not wait for it (see OrientTrajNode.planned).
+SHUTDOWN_POLL_S = 0.02
 GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -128,6 +132,8 @@ class OrientTrajNode(parameters.Gate, Node):
         super().__init__(NODE_NAME, **kwargs)
         self._control = threading.Lock()
         self._closing = False
+        # Calls of stop_run so far: a run built meanwhile does not start.
+        self._stops = 0
         self._run_logger = _RunLogger(self)
         try:
             parameters.declare(self, shared)
@@ -246,8 +252,45 @@ class OrientTrajNode(parameters.Gate, Node):
         if (len(changed) == 1 and changed[0].name == 'goal'
                 and changed[0].value == self._followed_text):
             return SetParametersResult(successful=True)
-        return parameters.verdict(self.values(), changed, self.get_logger().warning,
-                                  current=self.current())
+        values, current, note = self.values(), self.current(), self.get_logger().warning
+        try:
+            return self.planned(lambda: parameters.verdict(values, changed, note,
+                                                           current=current))
+        except RunError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+
+    def planned(self, make):
+        """
+        Return ``make()``, made on a thread of its own while the caller waits for it.
+
+        A plan of a long run takes a second or more: the executor's thread waiting for it
+        answers a shutdown at once (its callback ends; SIGINT is not held up by the plan,
+        which touches nothing of ROS and is dropped).
+
+        Raises
+        ------
+        RunError
+            If the node shuts down before `make` returns; else what `make` raised.
+
+        """
+        done = threading.Event()
+        made = {}
+
+        def work():
+            try:
+                made['value'] = make()
+            except BaseException as err:  # noqa: B902 - raised again in the caller's thread
+                made['error'] = err
+            finally:
+                done.set()
+
+        threading.Thread(target=work, name='orient_traj plan', daemon=True).start()
+        while not done.wait(SHUTDOWN_POLL_S):
+            if self._shutting_down():
+                raise RunError('the node is shutting down')
+        if 'error' in made:
+            raise made['error']
+        return made['value']
 
     def current(self):
         """Return the last published orientation (x, y, z, w), or None before any sample."""
@@ -321,37 +364,25 @@ class OrientTrajNode(parameters.Gate, Node):
         orient_traj.OrientationError
             If the current parameters do not plan (they were checked when set).
         RunError
-            If use_sim_time is on and no /clock has arrived yet.
+            If use_sim_time is on and no /clock has arrived yet, or the node shuts down or
+            ~/stop is called while the run is planned.
 
         """
         if self._clock_missing():
             raise RunError('use_sim_time is true but no /clock has arrived yet')
+        if self._closing:
+            raise RunError('the node is shutting down')
+        stops = self._stops
+        values = self.values()
+        current = self.current()
+        # Off the lock of runs: ~/stop and a shutdown do not wait for the plan.
+        forward, backward, markers, duration, kept, path = self.planned(
+            lambda: self._built(values, current, goal))
         with self._control:
             if self._closing:
                 raise RunError('the node is shutting down')
-            values = self.values()
-            current = self.current()
-            if goal is None:
-                # Its notes were logged when the values were set.
-                traj, _ = parameters.plan(values, current=current)
-            else:
-                traj, _ = parameters.plan(dict(values, waypoints=[]), start=current, goal=goal,
-                                          current=current)
-            frame_id = values['frame_id']
-            # Only the arrays are kept: the streamed messages are made a chunk at a time,
-            # the path in one buffer, published once and dropped.
-            forward = messages.stream(traj, frame_id)
-            backward = (messages.stream(traj, frame_id, reverse=True)
-                        if values['mode'] == 'pingpong' else forward)
-            count = len(forward['pose'])
-            placeholder = messages.Restamped.sentinel
-            markers = messages.Restamped(
-                messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
-            duration, positions, quaternions = traj.t[-1], traj.positions, traj.quaternions
-            del traj  # t, α and V are not needed from here on
-            kept = path_rows(count)
-            path = messages.SerializedPath(frame_id, positions[kept], quaternions[kept])
-            del positions, quaternions
+            if self._stops != stops:
+                raise RunError('~/stop was called while the run was planned: it is not started')
             self._end_run('restarted')
             number = self._runs = self._runs + 1
             recorder = None
@@ -395,6 +426,30 @@ class OrientTrajNode(parameters.Gate, Node):
         self.get_logger().info(message)
         return message
 
+    @staticmethod
+    def _built(values, current, goal):
+        """Plan a run and make what it streams: (forward, backward, markers, D, kept, path)."""
+        if goal is None:
+            # Its notes were logged when the values were set.
+            traj, _ = parameters.plan(values, current=current)
+        else:
+            traj, _ = parameters.plan(dict(values, waypoints=[]), start=current, goal=goal,
+                                      current=current)
+        frame_id = values['frame_id']
+        # Only the arrays are kept: the streamed messages are made a chunk at a time, the
+        # path in one buffer, published once and dropped.
+        forward = messages.stream(traj, frame_id)
+        backward = (messages.stream(traj, frame_id, reverse=True)
+                    if values['mode'] == 'pingpong' else forward)
+        placeholder = messages.Restamped.sentinel
+        markers = messages.Restamped(
+            messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
+        duration, positions, quaternions = traj.t[-1], traj.positions, traj.quaternions
+        del traj  # t, α and V are not needed from here on
+        kept = path_rows(len(forward['pose']))
+        path = messages.SerializedPath(frame_id, positions[kept], quaternions[kept])
+        return forward, backward, markers, duration, kept, path
+
     def followed(self, goal):
         """Set the ``goal`` parameter to `goal` (x, y, z, w), a goal being followed."""
         text = format_orientation(goal)
@@ -428,16 +483,22 @@ class OrientTrajNode(parameters.Gate, Node):
         run = self._run
         # start: current stands for where the run itself began, not where it is now.
         began = None if run is None else np.array(run.forward['state'](0)[1], dtype=float)
-        traj, _ = parameters.plan(values, goal=goal, current=began)
-        if traj.quaternions[-1] @ goal < 0:
-            # The sign the followed plan ends with: no flip of q at the hand-over.
-            traj.quaternions *= -1
-        frame_id = values['frame_id']
-        return messages.stream(traj, frame_id), messages.stream(traj, frame_id, reverse=True)
+
+        def make():
+            traj, _ = parameters.plan(values, goal=goal, current=began)
+            if traj.quaternions[-1] @ goal < 0:
+                # The sign the followed plan ends with: no flip of q at the hand-over.
+                traj.quaternions *= -1
+            frame_id = values['frame_id']
+            return (messages.stream(traj, frame_id),
+                    messages.stream(traj, frame_id, reverse=True))
+
+        return self.planned(make)
 
     def stop_run(self):
         """End the run in progress, if any; return what was done."""
         with self._control:
+            self._stops += 1
             run = self._end_run('stopped')
         if run is None:
             return 'no run in progress'
@@ -518,8 +579,13 @@ class OrientTrajNode(parameters.Gate, Node):
                 received = self.get_clock().now().nanoseconds
                 goal = parse_spec(self.values()['goal'], name='goal').quaternion
                 followed = self._follower.follow(goal, 'start', received)
-                if not followed.done.wait(FOLLOW_TIMEOUT_S):
-                    raise RunError(f'the goal was not planned within {FOLLOW_TIMEOUT_S:g} s')
+                deadline = time.monotonic() + FOLLOW_TIMEOUT_S
+                while not followed.done.wait(SHUTDOWN_POLL_S):
+                    if self._shutting_down():
+                        raise RunError('the node is shutting down')
+                    if time.monotonic() > deadline:
+                        raise RunError(
+                            f'the goal was not planned within {FOLLOW_TIMEOUT_S:g} s')
                 if not followed.success:
                     raise RunError(followed.message)
                 response.message = followed.message

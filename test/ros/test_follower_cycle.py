@@ -124,6 +124,9 @@ class _PathNode:
     def get_clock(self):
         return _Clock()
 
+    def planned(self, make):
+        return make()
+
     def get_logger(self):
         return types.SimpleNamespace(error=self.errors.append)
 

@@ -730,3 +730,54 @@ def test_a_shutdown_while_start_builds_the_run_is_one_info_line_and_no_bag(
         node.set_parameters([Parameter('record_dir', value='')])
     answer = running.start()
     assert answer.success, answer.message
+
+
+def test_plans_of_long_runs_hold_up_neither_stop_nor_diagnostics(running, monkeypatch):
+    """~/start and a parameter check planning at once: ~/stop answers, /diagnostics goes on."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    node = running.node
+    gate, entered = threading.Event(), []
+    plan = parameters.plan
+
+    def slow(*args, **kwargs):
+        # A plan of a million samples, as long as the test holds it.
+        entered.append(threading.current_thread().name)
+        gate.wait(30.0)
+        return plan(*args, **kwargs)
+
+    reports = []
+    subscription = running.client.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda msg: reports.append(time.monotonic()), 10)
+    starts = running.client.create_client(Trigger, f'{NAMESPACE}/orient_traj/start')
+    sets = running.client.create_client(SetParameters,
+                                        f'{NAMESPACE}/orient_traj/set_parameters')
+    try:
+        wait(lambda: starts.service_is_ready() and sets.service_is_ready(), 'the services')
+        wait(lambda: len(reports) >= 1, 'a first report')
+        monkeypatch.setattr(parameters, 'plan', slow)
+        started = starts.call_async(Trigger.Request())
+        wait(lambda: len(entered) == 1, 'the run to be planned')
+        checked = sets.call_async(SetParameters.Request(
+            parameters=[Parameter('max_jerk', value=1e-9).to_parameter_msg()]))
+        wait(lambda: len(entered) == 2, 'the check to be planned')
+        held = time.monotonic()
+        answer = running.call(Trigger, 'stop', Trigger.Request())
+        assert answer.success and time.monotonic() - held < 2.0
+        # Both plans held for 2.5 s more: reports still come once a second.
+        count = len(reports)
+        wait(lambda: time.monotonic() - held > 2.5, 'the plans to be held')
+        assert len(reports) - count >= 2, reports
+        gate.set()
+        wait(started.done, 'the answer of ~/start')
+        assert not started.result().success
+        assert started.result().message == (
+            '~/stop was called while the run was planned: it is not started')
+        wait(checked.done, 'the answer of set_parameters')
+        assert checked.result().results[0].successful
+    finally:
+        gate.set()
+        monkeypatch.undo()
+        running.client.destroy_subscription(subscription)
+        running.client.destroy_client(starts)
+        running.client.destroy_client(sets)
+        node.set_parameters([Parameter('max_jerk', value=0.0)])

@@ -51,6 +51,8 @@ DECIDE_TIMEOUT_S = 1.0
 FEASIBLE_STEP_S = 0.005
 FEASIBLE_FINEST_S = 0.001
 FEASIBLE_HORIZON_S = 60.0
+# The most rest states (the ends of a cycle's plans) the search tries besides those samples.
+MAX_REST_PROBES = 256
 # How often the planner, waiting for the run to take an offer, looks for a newer goal, s.
 DECIDE_POLL_S = 0.005
 # Samples of a plan the planner process sends with it: the rest are made in the node.
@@ -100,6 +102,37 @@ def goal_of(msg, frame_id):
         fail('~/goal', f'pose.orientation must be a unit quaternion (|norm - 1| <= '
              f'{UNIT_TOLERANCE:g})', f'{written} (norm {norm:.6g})')
     return q / norm
+
+
+def rest_samples(program, low, high):
+    """
+    Return the samples in [`low`, `high`) where each of `program`'s plans begins or ends.
+
+    At most `MAX_REST_PROBES` of them, in order: a run's plans begin and end at rest (but
+    for the ``linear`` profile), where a plan to a goal may start whatever the limits.
+    """
+    found = []
+    begin = program.begin
+    for rows in program.head:
+        count = len(rows['pose'])
+        found += [begin, begin + count - 1]
+        begin += count
+    if program.head and (not program.period or program.cycle_begin > program.head_end):
+        # The head's last state is held from its end (until the cycle begins).
+        found.append(max(low, program.head_end - 1))
+    if program.period:
+        ends = []
+        offset = 0
+        for rows in program.cycle:
+            count = len(rows['pose'])
+            ends += [offset, offset + count - 1]
+            offset += count
+        cycle = max(0, (low - program.cycle_begin) // program.period)
+        start = program.cycle_begin + cycle * program.period
+        while start < high and len(found) < 2 * MAX_REST_PROBES:
+            found += [start + end for end in ends]
+            start += program.period
+    return sorted(k for k in set(found) if low <= k < high)[:MAX_REST_PROBES]
 
 
 class _Column:
@@ -449,7 +482,7 @@ class Follower:
             now = clock.now().nanoseconds
             first = max(run.published, run.schedule.due(now + self._budget_ns()) + 1)
             try:
-                found = self._first_feasible(run, first, plan)
+                found = self._first_feasible(run, first, plan, base)
             except _Superseded:
                 return 'replaced by a newer goal'
             if found is None:
@@ -503,13 +536,15 @@ class Follower:
         remote = planner.plan(state[1], state[2], state[3], goal, rate, duration, limits)
         return None if remote is None else (remote, state)
 
-    def _first_feasible(self, run, first, plan):
+    def _first_feasible(self, run, first, plan, program):
         """
         Find the first sample from `first` on that a plan can start from: (k, replan, state).
 
-        The run's plan is known ahead: samples further and further on are tried (5 ms, 10,
-        20, ... later), then the first good one is narrowed down to a ms by halving. None if
-        the run ends first.
+        The run's plan (`program`) is known ahead: samples further and further on are tried
+        (5 ms, 10, 20, ... later), and the rest states between them (where each of its
+        plans begins and ends: after the limits are lowered, a cycle's motion may keep none
+        of them but its ends still do), in order; then the first good one is narrowed down
+        to a ms by halving. None if the run ends first.
         """
         found = plan(first)
         if found is not None:
@@ -518,8 +553,13 @@ class Follower:
         step = max(1, round(rate * FEASIBLE_STEP_S))
         finest = max(1, round(rate * FEASIBLE_FINEST_S))
         end = run.total if run.total is not None else first + round(rate * FEASIBLE_HORIZON_S)
-        bad, k = first, first + step
+        probes = set(rest_samples(program, first + 1, end))
+        k = first + step
         while k < end:
+            probes.add(k)
+            k, step = k + step, step * 2
+        bad = first
+        for k in sorted(probes):
             if self._pending() or self._closed:
                 raise _Superseded
             found = plan(k)
@@ -533,7 +573,7 @@ class Follower:
                     else:
                         good = (mid, *found)
                 return good
-            bad, k, step = k, k + step, step * 2
+            bad = k
         if run.total is None:
             raise RunError('no plan from the states of the next '
                            f'{FEASIBLE_HORIZON_S:g} s keeps the limits')

@@ -203,3 +203,27 @@ def test_a_failed_publication_is_logged_and_never_raised():
         assert len(follower._node.errors) == said
         assert all('~/path of the plan followed not published' in line
                    for line in follower._node.errors)
+
+
+def test_the_feasibility_search_tries_the_rest_states_of_a_cycle():
+    """Limits kept only at the cycle's ends (at rest): a plan starts there, within the horizon."""
+    from orient_traj.ros.streamer import Program
+    rate, half = 100.0, 191
+    forward, backward = ({'pose': [None] * half}, {'pose': [None] * half})
+    program = Program(0, [], [forward, backward])
+    run = types.SimpleNamespace(values={'rate': rate, 'mode': 'pingpong'}, total=None)
+    follower = _follower(run)
+    rests = {k for k in range(0, 100_000) if k % half in (0, half - 1)}
+    tried = []
+
+    def plan(k):
+        tried.append(k)
+        return ('replan', 'state') if k in rests else None
+
+    first = 20
+    assert follower._first_feasible(run, first, plan, program) == (190, 'replan', 'state')
+    # Not by stepping through every sample.
+    assert len(tried) < 30, tried
+    # A later start: the next rest state, where the way back ends.
+    tried.clear()
+    assert follower._first_feasible(run, 765, plan, program)[0] == 954

@@ -781,3 +781,30 @@ def test_plans_of_long_runs_hold_up_neither_stop_nor_diagnostics(running, monkey
         running.client.destroy_client(starts)
         running.client.destroy_client(sets)
         node.set_parameters([Parameter('max_jerk', value=0.0)])
+
+
+def test_limits_lowered_mid_cycle_a_goal_is_followed_from_a_rest_state(running):
+    """A pingpong cycle over the new limits but at its ends: the goal follows from one."""
+    node = running.node
+    assert node.set_parameters_atomically(
+        [Parameter('mode', value='pingpong'), Parameter('profile', value='quintic'),
+         Parameter('duration', value=1.0)]).successful
+    try:
+        answer = running.start()
+        assert answer.success, answer.message
+        number, count = node._run.number, node._run.count
+        # Only a state at rest (ω = α = 0) keeps both: the cycle peaks near 5 rad/s.
+        assert node.set_parameters_atomically(
+            [Parameter('duration', value=0.0), Parameter('max_velocity', value=0.2),
+             Parameter('max_acceleration', value=0.5)]).successful
+        node.goal_callback(_goal(0.0, 0.0, 0.7071068, 0.7071068))
+        (line,) = running.logged(f'run {number} follows quaternion(')
+        assert '(|w| 0 rad/s)' in line, line
+        sample = int(line.split(' from sample ')[1].split()[0])
+        assert sample % count in (0, count - 1), (line, count)
+    finally:
+        node.stop_run()
+        node.set_parameters_atomically(
+            [Parameter('mode', value='once'), Parameter('profile', value='linear'),
+             Parameter('max_velocity', value=0.0), Parameter('max_acceleration', value=0.0),
+             Parameter('duration', value=0.05)])

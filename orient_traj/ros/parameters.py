@@ -8,7 +8,7 @@ import orient_traj as ot
 from orient_traj.errors import clip, collected_warnings, fail, printable, shown
 from orient_traj.ros import compat
 from orient_traj.text import MAX_TEXT
-from orient_traj.trajectory import LIMITS as PLAN_LIMITS, MAX_WAYPOINTS
+from orient_traj.trajectory import LIMITS as PLAN_LIMITS, MAX_WAYPOINTS, sample_times
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
@@ -28,6 +28,9 @@ MAX_PATH = 4095
 # Names from a section for every node that are not ours are logged one a line up to this
 # many, the rest counted in one line: such a section may hold thousands.
 MAX_IGNORED_LOGGED = 10
+# The most samples a parameter check plans where no limit is set: nothing the core refuses
+# then depends on the samples but their count, known from duration and rate (see `checked`).
+CHECK_SAMPLES = 1001
 
 _STRING = ParameterType.PARAMETER_STRING
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
@@ -413,6 +416,30 @@ def _goal_named(goal):
              value)
 
 
+def checked(values, *, current=None):
+    """
+    Check that `values` plan, as `plan` would refuse them; return the core's notes.
+
+    With no limit set, a run longer than `CHECK_SAMPLES` is planned over its duration on
+    that many samples: its count is checked from the duration and rate, and nothing else
+    the core refuses depends on the samples (every limit needs them all, and the least
+    time its rate's grid).
+
+    Raises
+    ------
+    orient_traj.OrientationError
+        The reason of `plan`.
+
+    """
+    check(values)
+    duration, rate = values['duration'], values['rate']
+    if duration and not any(values[name] for name in LIMITS) and (
+            round(duration * rate) + 1 > CHECK_SAMPLES):
+        sample_times(None, duration, rate)
+        values = dict(values, rate=(CHECK_SAMPLES - 1) / duration)
+    return plan(values, current=current)[1]
+
+
 def declare(node, shared):
     """
     Declare every parameter of `NAMES` on `node`, with its launch value if it has one.
@@ -502,7 +529,7 @@ def verdict(values, parameters, note, current=None):
     values = dict(values)
     values.update((p.name, p.value) for p in parameters if p.name in values)
     try:
-        _, notes = plan(values, current=current)
+        notes = checked(values, current=current)
     except ot.OrientationError as err:
         return SetParametersResult(successful=False, reason=str(err))
     for line in notes:

@@ -808,3 +808,29 @@ def test_limits_lowered_mid_cycle_a_goal_is_followed_from_a_rest_state(running):
             [Parameter('mode', value='once'), Parameter('profile', value='linear'),
              Parameter('max_velocity', value=0.0), Parameter('max_acceleration', value=0.0),
              Parameter('duration', value=0.05)])
+
+
+def test_a_check_of_a_long_run_without_limits_samples_a_few(monkeypatch):
+    """2,000,000 samples with no limit set: checked on CHECK_SAMPLES, the count refused alike."""
+    from orient_traj import trajectory
+    sample = trajectory._Path.sample
+    sizes = []
+
+    def counted(path, t, *args):
+        sizes.append(len(t))
+        return sample(path, t, *args)
+
+    monkeypatch.setattr(trajectory._Path, 'sample', counted)
+    given = {name: parameters.default(name).value for name in parameters.NAMES}
+    longest = [Parameter('rate', value=10000.0), Parameter('duration', value=199.9999)]
+    assert parameters.verdict(given, longest, print).successful
+    assert sizes and max(sizes) <= parameters.CHECK_SAMPLES, sizes
+    past = parameters.verdict(given, [Parameter('rate', value=10000.0),
+                                      Parameter('duration', value=200.0001)], print)
+    assert not past.successful and past.reason.startswith(
+        'duration: duration·rate + 1 must be at most 2000000 samples'), past.reason
+    # With a limit, every sample is checked against it.
+    sizes.clear()
+    limited = longest + [Parameter('max_velocity', value=100.0)]
+    assert parameters.verdict(given, limited, print).successful
+    assert max(sizes) == 2_000_000

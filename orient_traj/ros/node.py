@@ -252,12 +252,16 @@ class OrientTrajNode(parameters.Gate, Node):
         if (len(changed) == 1 and changed[0].name == 'goal'
                 and changed[0].value == self._followed_text):
             return SetParametersResult(successful=True)
-        values, current, note = self.values(), self.current(), self.get_logger().warning
+        values, current, notes = self.values(), self.current(), []
         try:
-            return self.planned(lambda: parameters.verdict(values, changed, note,
-                                                           current=current))
+            result = self.planned(lambda: parameters.verdict(values, changed, notes.append,
+                                                             current=current))
         except RunError as err:
             return SetParametersResult(successful=False, reason=str(err))
+        # Logged here: a check given up at a shutdown says nothing from its thread.
+        for line in notes:
+            self.get_logger().warning(line)
+        return result
 
     def planned(self, make):
         """

@@ -51,6 +51,8 @@ DECIDE_TIMEOUT_S = 1.0
 FEASIBLE_STEP_S = 0.005
 FEASIBLE_FINEST_S = 0.001
 FEASIBLE_HORIZON_S = 60.0
+# The most rest states (the ends of a cycle's plans) the search tries besides those samples.
+MAX_REST_PROBES = 256
 # How often the planner, waiting for the run to take an offer, looks for a newer goal, s.
 DECIDE_POLL_S = 0.005
 # Samples of a plan the planner process sends with it: the rest are made in the node.
@@ -93,11 +95,44 @@ def goal_of(msg, frame_id):
     written = f'x={o.x!r}, y={o.y!r}, z={o.z!r}, w={o.w!r}'
     if not np.isfinite(q).all():
         fail('~/goal', 'pose.orientation must be finite', written)
-    norm = float(np.linalg.norm(q))
+    # Components near the float range overflow the norm: infinite, and refused below.
+    with np.errstate(over='ignore'):
+        norm = float(np.linalg.norm(q))
     if abs(norm - 1) > UNIT_TOLERANCE:
         fail('~/goal', f'pose.orientation must be a unit quaternion (|norm - 1| <= '
              f'{UNIT_TOLERANCE:g})', f'{written} (norm {norm:.6g})')
     return q / norm
+
+
+def rest_samples(program, low, high):
+    """
+    Return the samples in [`low`, `high`) where each of `program`'s plans begins or ends.
+
+    At most `MAX_REST_PROBES` of them, in order: a run's plans begin and end at rest (but
+    for the ``linear`` profile), where a plan to a goal may start whatever the limits.
+    """
+    found = []
+    begin = program.begin
+    for rows in program.head:
+        count = len(rows['pose'])
+        found += [begin, begin + count - 1]
+        begin += count
+    if program.head and (not program.period or program.cycle_begin > program.head_end):
+        # The head's last state is held from its end (until the cycle begins).
+        found.append(max(low, program.head_end - 1))
+    if program.period:
+        ends = []
+        offset = 0
+        for rows in program.cycle:
+            count = len(rows['pose'])
+            ends += [offset, offset + count - 1]
+            offset += count
+        cycle = max(0, (low - program.cycle_begin) // program.period)
+        start = program.cycle_begin + cycle * program.period
+        while start < high and len(found) < 2 * MAX_REST_PROBES:
+            found += [start + end for end in ends]
+            start += program.period
+    return sorted(k for k in set(found) if low <= k < high)[:MAX_REST_PROBES]
 
 
 class _Column:
@@ -307,9 +342,11 @@ class _Superseded(Exception):
 class Request:
     """A goal to follow: where it came from, when, and (once done) what became of it."""
 
-    def __init__(self, goal, source, received_ns, arrived):
+    def __init__(self, goal, source, received_ns, arrived, frame=''):
         self.goal, self.source, self.received_ns, self.arrived = goal, source, received_ns, \
             arrived
+        # The goal's header.frame_id (empty: any).
+        self.frame = frame
         self.success = None
         self.message = ''
         self.done = threading.Event()
@@ -351,9 +388,14 @@ class Follower:
                                        daemon=True)
         self.thread.start()
 
-    def follow(self, goal, source, received_ns):
-        """Queue `goal` (unit x, y, z, w) to follow, in place of any not yet planned."""
-        request = Request(goal, source, received_ns, time.monotonic())
+    def follow(self, goal, source, received_ns, frame=''):
+        """
+        Queue `goal` (unit x, y, z, w) to follow, in place of any not yet planned.
+
+        `frame`: the goal's frame id (empty: any), checked again if a new run is started
+        for it.
+        """
+        request = Request(goal, source, received_ns, time.monotonic(), frame)
         with self._lock:
             previous, self._request = self._request, request
         if previous is not None:
@@ -400,6 +442,12 @@ class Follower:
             try:
                 request.finish(True, self._follow(request))
             except Exception as err:  # noqa: B902 - the run and the node go on
+                if self._node._shutting_down():
+                    # SIGINT or SIGTERM came while it was followed: no error of the goal's.
+                    self._node._run_logger.info(
+                        f'goal from {_source(request)}: shut down before it was followed')
+                    request.finish(False, 'the node is shutting down')
+                    continue
                 text = refused(err)
                 self._node.get_logger().error(f'goal from {_source(request)} refused: {text}')
                 request.finish(False, text)
@@ -415,7 +463,7 @@ class Follower:
         node = self._node
         run = node._run
         if run is None or run.end is not None or not run.thread.is_alive():
-            return node.start_run(goal=request.goal, source=request.source)
+            return self._start(request)
         # The run keeps its grid, frame and mode; the limits and duration are the current.
         values = dict(node.values(), rate=run.values['rate'], mode=run.values['mode'],
                       frame_id=run.values['frame_id'])
@@ -434,7 +482,7 @@ class Follower:
             now = clock.now().nanoseconds
             first = max(run.published, run.schedule.due(now + self._budget_ns()) + 1)
             try:
-                found = self._first_feasible(run, first, plan)
+                found = self._first_feasible(run, first, plan, base)
             except _Superseded:
                 return 'replaced by a newer goal'
             if found is None:
@@ -470,6 +518,14 @@ class Follower:
         """Follow the goal with a new run where `run` has completed; else say why not."""
         if run.end != 'completed':
             raise RunError(f'run {run.number} {run.end} first: the goal is not followed')
+        return self._start(request)
+
+    def _start(self, request):
+        """Start a run to the goal; a goal's frame, checked against a run since ended, again."""
+        frame_id = self._node.values()['frame_id']
+        if request.frame and request.frame != frame_id:
+            fail('~/goal', f'header.frame_id must be empty or {shown(frame_id)}',
+                 shown(request.frame))
         return self._node.start_run(goal=request.goal, source=request.source)
 
     @staticmethod
@@ -480,13 +536,15 @@ class Follower:
         remote = planner.plan(state[1], state[2], state[3], goal, rate, duration, limits)
         return None if remote is None else (remote, state)
 
-    def _first_feasible(self, run, first, plan):
+    def _first_feasible(self, run, first, plan, program):
         """
         Find the first sample from `first` on that a plan can start from: (k, replan, state).
 
-        The run's plan is known ahead: samples further and further on are tried (5 ms, 10,
-        20, ... later), then the first good one is narrowed down to a ms by halving. None if
-        the run ends first.
+        The run's plan (`program`) is known ahead: samples further and further on are tried
+        (5 ms, 10, 20, ... later), and the rest states between them (where each of its
+        plans begins and ends: after the limits are lowered, a cycle's motion may keep none
+        of them but its ends still do), in order; then the first good one is narrowed down
+        to a ms by halving. None if the run ends first.
         """
         found = plan(first)
         if found is not None:
@@ -495,8 +553,13 @@ class Follower:
         step = max(1, round(rate * FEASIBLE_STEP_S))
         finest = max(1, round(rate * FEASIBLE_FINEST_S))
         end = run.total if run.total is not None else first + round(rate * FEASIBLE_HORIZON_S)
-        bad, k = first, first + step
+        probes = set(rest_samples(program, first + 1, end))
+        k = first + step
         while k < end:
+            probes.add(k)
+            k, step = k + step, step * 2
+        bad = first
+        for k in sorted(probes):
             if self._pending() or self._closed:
                 raise _Superseded
             found = plan(k)
@@ -510,7 +573,7 @@ class Follower:
                     else:
                         good = (mid, *found)
                 return good
-            bad, k, step = k, k + step, step * 2
+            bad = k
         if run.total is None:
             raise RunError('no plan from the states of the next '
                            f'{FEASIBLE_HORIZON_S:g} s keeps the limits')
@@ -603,7 +666,8 @@ class Follower:
             self._path_due = None
             if not followed():
                 return None
-            _, quats, _, _, _ = replan.fill()
+            # A plan of a million samples takes a second to sample: not waited for at a shutdown.
+            _, quats, _, _, _ = node.planned(replan.fill)
             stamps = run.schedule.stamp(np.arange(k, k + replan.count))
             # Under the lock of runs started and stopped: not over a newer run's path.
             with node._control:

@@ -1,4 +1,5 @@
 """The orient_traj ROS 2 node, wired: its topics, services, clock, runs and ~/plan helper."""
+import math
 import os
 import threading
 import time
@@ -10,7 +11,7 @@ import numpy as np
 import orient_traj as ot
 from orient_traj.bag import naming
 from orient_traj.bag.recorder import Recorder
-from orient_traj.errors import clip
+from orient_traj.errors import clip, shown_path
 from orient_traj.ros import messages, parameters, realtime
 from orient_traj.ros.follow import Follower, goal_of
 from orient_traj.ros.parameters import StartupError
@@ -56,6 +57,13 @@ FOLLOWED_TRACE_POINTS = 250
 DIAGNOSTICS_PERIOD_S = 1.0
 # How long ~/start waits for a goal it asked to follow to be planned, s.
 FOLLOW_TIMEOUT_S = 5.0
+# Bad goals are said at most once in this long, s, each line with the count of those dropped
+# since the last one: a publisher gone wrong may send thousands a second.
+DROPPED_PERIOD_S = 1.0
+# How often a callback waiting for a plan made on a thread of its own looks whether the node
+# is shutting down, s: a plan of 2,000,000 samples takes a second or more, and SIGINT must
+# not wait for it (see OrientTrajNode.planned).
+SHUTDOWN_POLL_S = 0.02
 GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -124,6 +132,8 @@ class OrientTrajNode(parameters.Gate, Node):
         super().__init__(NODE_NAME, **kwargs)
         self._control = threading.Lock()
         self._closing = False
+        # Calls of stop_run so far: a run built meanwhile does not start.
+        self._stops = 0
         self._run_logger = _RunLogger(self)
         try:
             parameters.declare(self, shared)
@@ -162,6 +172,11 @@ class OrientTrajNode(parameters.Gate, Node):
         self._recorder = None
         self._runs = 0
         self._waiting_for_clock = False
+        #: Bad goals dropped since the node started (see goal_dropped).
+        self.goals_dropped = 0
+        # Those dropped since the last line said one, and when it was said (monotonic s).
+        self._dropped_unsaid = 0
+        self._dropped_said = -math.inf
         # ~/plan is answered by a child process: see plan_server for why.
         self._plan_server = PlanServer(
             self.resolve_service_name('~/plan'), self.get_name(), self.get_namespace(),
@@ -237,8 +252,49 @@ class OrientTrajNode(parameters.Gate, Node):
         if (len(changed) == 1 and changed[0].name == 'goal'
                 and changed[0].value == self._followed_text):
             return SetParametersResult(successful=True)
-        return parameters.verdict(self.values(), changed, self.get_logger().warning,
-                                  current=self.current())
+        values, current, notes = self.values(), self.current(), []
+        try:
+            result = self.planned(lambda: parameters.verdict(values, changed, notes.append,
+                                                             current=current))
+        except RunError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        # Logged here: a check given up at a shutdown says nothing from its thread.
+        for line in notes:
+            self.get_logger().warning(line)
+        return result
+
+    def planned(self, make):
+        """
+        Return ``make()``, made on a thread of its own while the caller waits for it.
+
+        A plan of a long run takes a second or more: the executor's thread waiting for it
+        answers a shutdown at once (its callback ends; SIGINT is not held up by the plan,
+        which touches nothing of ROS and is dropped).
+
+        Raises
+        ------
+        RunError
+            If the node shuts down before `make` returns; else what `make` raised.
+
+        """
+        done = threading.Event()
+        made = {}
+
+        def work():
+            try:
+                made['value'] = make()
+            except BaseException as err:  # noqa: B902 - raised again in the caller's thread
+                made['error'] = err
+            finally:
+                done.set()
+
+        threading.Thread(target=work, name='orient_traj plan', daemon=True).start()
+        while not done.wait(SHUTDOWN_POLL_S):
+            if self._shutting_down():
+                raise RunError('the node is shutting down')
+        if 'error' in made:
+            raise made['error']
+        return made['value']
 
     def current(self):
         """Return the last published orientation (x, y, z, w), or None before any sample."""
@@ -312,58 +368,54 @@ class OrientTrajNode(parameters.Gate, Node):
         orient_traj.OrientationError
             If the current parameters do not plan (they were checked when set).
         RunError
-            If use_sim_time is on and no /clock has arrived yet.
+            If use_sim_time is on and no /clock has arrived yet, or the node shuts down or
+            ~/stop is called while the run is planned.
 
         """
         if self._clock_missing():
             raise RunError('use_sim_time is true but no /clock has arrived yet')
+        if self._closing:
+            raise RunError('the node is shutting down')
+        stops = self._stops
+        values = self.values()
+        current = self.current()
+        # Off the lock of runs: ~/stop and a shutdown do not wait for the plan.
+        forward, backward, markers, duration, kept, path = self.planned(
+            lambda: self._built(values, current, goal))
         with self._control:
             if self._closing:
                 raise RunError('the node is shutting down')
-            values = self.values()
-            current = self.current()
-            if goal is None:
-                # Its notes were logged when the values were set.
-                traj, _ = parameters.plan(values, current=current)
-            else:
-                traj, _ = parameters.plan(dict(values, waypoints=[]), start=current, goal=goal,
-                                          current=current)
-            frame_id = values['frame_id']
-            # Only the arrays are kept: the streamed messages are made a chunk at a time,
-            # the path in one buffer, published once and dropped.
-            forward = messages.stream(traj, frame_id)
-            backward = (messages.stream(traj, frame_id, reverse=True)
-                        if values['mode'] == 'pingpong' else forward)
-            count = len(forward['pose'])
-            placeholder = messages.Restamped.sentinel
-            markers = messages.Restamped(
-                messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
-            duration, positions, quaternions = traj.t[-1], traj.positions, traj.quaternions
-            del traj  # t, α and V are not needed from here on
-            kept = path_rows(count)
-            path = messages.SerializedPath(frame_id, positions[kept], quaternions[kept])
-            del positions, quaternions
+            if self._stops != stops:
+                raise RunError('~/stop was called while the run was planned: it is not started')
             self._end_run('restarted')
             number = self._runs = self._runs + 1
             recorder = None
-            if values['record_dir']:
-                # Before the start is stamped, so that opening the bag does not eat the lead.
-                recorder = Recorder(
-                    os.path.expanduser(values['record_dir']), naming.run_name(), self.topics(),
-                    values, ot.__version__, on_error=lambda text: self._run_logger.error(text))
-            self._recorder = recorder
-            start_ns = self.get_clock().now().nanoseconds + LEAD_NS
-            run = Streamer(number, values, forward, backward, start_ns,
-                           clock=self.get_clock(), publish=self._publish,
-                           logger=self._run_logger, online=self.context.ok, recorder=recorder,
-                           ended=self._run_ended)
-            data = path.stamped(start_ns, run.schedule.stamp(kept))
-            del path  # its buffer, before rclpy and the recorder copy the bytes
-            self._publish('path', data, start_ns)
-            del data
-            self._publish('markers', markers.stamped([start_ns]), start_ns)
-            self._late_reported = 0
-            run.start()
+            try:
+                if values['record_dir']:
+                    # Before the start is stamped, so that opening the bag does not eat the
+                    # lead.
+                    recorder = Recorder(
+                        os.path.expanduser(values['record_dir']), naming.run_name(),
+                        self.topics(), values, ot.__version__,
+                        on_error=lambda text: self._run_logger.error(text))
+                self._recorder = recorder
+                start_ns = self.get_clock().now().nanoseconds + LEAD_NS
+                run = Streamer(number, values, forward, backward, start_ns,
+                               clock=self.get_clock(), publish=self._publish,
+                               logger=self._run_logger, online=self.context.ok,
+                               recorder=recorder, ended=self._run_ended)
+                data = path.stamped(start_ns, run.schedule.stamp(kept))
+                del path  # its buffer, before rclpy and the recorder copy the bytes
+                self._publish('path', data, start_ns)
+                del data
+                self._publish('markers', markers.stamped([start_ns]), start_ns)
+                self._late_reported = 0
+                run.start()
+            except BaseException:
+                # A run that never started (a shutdown under it, say) leaves no bag.
+                if recorder is not None:
+                    recorder.discard()
+                raise
             # Once its thread runs: the follower of goals plans from a running run only.
             self._run = self._last_run = run
         message = (f'run {run.number} started: {run.count} samples at {values["rate"]:g} Hz '
@@ -372,10 +424,35 @@ class OrientTrajNode(parameters.Gate, Node):
             message += f', to the goal from {"~/goal" if source == "goal" else "~/start"}'
             self.followed(goal)
         if run.recorder is not None:
-            message += (f', recording to {run.recorder.path}' if run.recorder.error is None
+            message += (f', recording to {shown_path(run.recorder.path)}'
+                        if run.recorder.error is None
                         else ', not recording (see the error above)')
         self.get_logger().info(message)
         return message
+
+    @staticmethod
+    def _built(values, current, goal):
+        """Plan a run and make what it streams: (forward, backward, markers, D, kept, path)."""
+        if goal is None:
+            # Its notes were logged when the values were set.
+            traj, _ = parameters.plan(values, current=current)
+        else:
+            traj, _ = parameters.plan(dict(values, waypoints=[]), start=current, goal=goal,
+                                      current=current)
+        frame_id = values['frame_id']
+        # Only the arrays are kept: the streamed messages are made a chunk at a time, the
+        # path in one buffer, published once and dropped.
+        forward = messages.stream(traj, frame_id)
+        backward = (messages.stream(traj, frame_id, reverse=True)
+                    if values['mode'] == 'pingpong' else forward)
+        placeholder = messages.Restamped.sentinel
+        markers = messages.Restamped(
+            messages.markers(frame_id, placeholder(0), traj.quaternions), 1)
+        duration, positions, quaternions = traj.t[-1], traj.positions, traj.quaternions
+        del traj  # t, α and V are not needed from here on
+        kept = path_rows(len(forward['pose']))
+        path = messages.SerializedPath(frame_id, positions[kept], quaternions[kept])
+        return forward, backward, markers, duration, kept, path
 
     def followed(self, goal):
         """Set the ``goal`` parameter to `goal` (x, y, z, w), a goal being followed."""
@@ -410,16 +487,22 @@ class OrientTrajNode(parameters.Gate, Node):
         run = self._run
         # start: current stands for where the run itself began, not where it is now.
         began = None if run is None else np.array(run.forward['state'](0)[1], dtype=float)
-        traj, _ = parameters.plan(values, goal=goal, current=began)
-        if traj.quaternions[-1] @ goal < 0:
-            # The sign the followed plan ends with: no flip of q at the hand-over.
-            traj.quaternions *= -1
-        frame_id = values['frame_id']
-        return messages.stream(traj, frame_id), messages.stream(traj, frame_id, reverse=True)
+
+        def make():
+            traj, _ = parameters.plan(values, goal=goal, current=began)
+            if traj.quaternions[-1] @ goal < 0:
+                # The sign the followed plan ends with: no flip of q at the hand-over.
+                traj.quaternions *= -1
+            frame_id = values['frame_id']
+            return (messages.stream(traj, frame_id),
+                    messages.stream(traj, frame_id, reverse=True))
+
+        return self.planned(make)
 
     def stop_run(self):
         """End the run in progress, if any; return what was done."""
         with self._control:
+            self._stops += 1
             run = self._end_run('stopped')
         if run is None:
             return 'no run in progress'
@@ -500,8 +583,13 @@ class OrientTrajNode(parameters.Gate, Node):
                 received = self.get_clock().now().nanoseconds
                 goal = parse_spec(self.values()['goal'], name='goal').quaternion
                 followed = self._follower.follow(goal, 'start', received)
-                if not followed.done.wait(FOLLOW_TIMEOUT_S):
-                    raise RunError(f'the goal was not planned within {FOLLOW_TIMEOUT_S:g} s')
+                deadline = time.monotonic() + FOLLOW_TIMEOUT_S
+                while not followed.done.wait(SHUTDOWN_POLL_S):
+                    if self._shutting_down():
+                        raise RunError('the node is shutting down')
+                    if time.monotonic() > deadline:
+                        raise RunError(
+                            f'the goal was not planned within {FOLLOW_TIMEOUT_S:g} s')
                 if not followed.success:
                     raise RunError(followed.message)
                 response.message = followed.message
@@ -509,20 +597,48 @@ class OrientTrajNode(parameters.Gate, Node):
                 response.message = self.start_run()
             response.success = True
         except Exception as err:  # noqa: B902 - any failure is the answer, not a silence
-            response.message = refused(err)
             response.success = False
-            self.get_logger().error(f'~/start refused: {response.message}')
+            if self._shutting_down():
+                # SIGINT or SIGTERM came while the run was built: no error of the run's.
+                response.message = 'the node is shutting down'
+                self._run_logger.info('~/start: shut down before the run started')
+            else:
+                response.message = refused(err)
+                self.get_logger().error(f'~/start refused: {response.message}')
         return response
+
+    def _shutting_down(self):
+        return self._closing or not self.context.ok()
 
     def goal_callback(self, msg):
         """Follow a goal from ~/goal: from the current state while a run streams."""
         received = self.get_clock().now().nanoseconds
+        # The frame of the run streaming, whatever frame_id has been set to since it began.
+        run = self._run
+        frame_id = (run.values['frame_id'] if run is not None and run.end is None
+                    else self.get_parameter('frame_id').value)
         try:
-            goal = goal_of(msg, self.get_parameter('frame_id').value)
+            goal = goal_of(msg, frame_id)
         except ot.OrientationError as err:
-            self.get_logger().warning(f'goal dropped: {err}')
+            self.goal_dropped(err)
             return
-        self._follower.follow(goal, 'goal', received)
+        self._follower.follow(goal, 'goal', received, msg.header.frame_id)
+
+    def goal_dropped(self, err):
+        """
+        Count a bad goal; say it unless one was said within `DROPPED_PERIOD_S`.
+
+        A line said after others were held back ends with how many were.
+        """
+        self.goals_dropped += 1
+        now = time.monotonic()
+        if now - self._dropped_said < DROPPED_PERIOD_S:
+            self._dropped_unsaid += 1
+            return
+        held, self._dropped_unsaid, self._dropped_said = self._dropped_unsaid, 0, now
+        self.get_logger().warning(
+            f'goal dropped: {err}' + (f' ({held} more dropped since the last line)' if held
+                                      else ''))
 
     def publish_diagnostics(self):
         """Publish the stream's health on /diagnostics (README, Diagnostics)."""
@@ -555,6 +671,7 @@ class OrientTrajNode(parameters.Gate, Node):
             'max_lateness_ms': f'{(run.max_lateness_ns if run is not None else 0) / 1e6:.3f}',
             'retargets': str(run.retargets if run is not None else 0),
             'goals_superseded': str(self._follower.superseded),
+            'goals_dropped': str(self.goals_dropped),
             'recording': recording,
         }
         status = DiagnosticStatus(level=level, name=f'orient_traj: {self.get_name()}',

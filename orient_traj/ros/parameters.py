@@ -1,15 +1,14 @@
 """The node's parameters: declarations, descriptors, the gate every set passes, the plan."""
 import array
+import contextlib
 import math
-import threading
-import warnings
 
 import numpy as np
 import orient_traj as ot
-from orient_traj.errors import clip, fail, printable, shown
+from orient_traj.errors import clip, collected_warnings, fail, printable, shown
 from orient_traj.ros import compat
 from orient_traj.text import MAX_TEXT
-from orient_traj.trajectory import LIMITS as PLAN_LIMITS, MAX_WAYPOINTS
+from orient_traj.trajectory import LIMITS as PLAN_LIMITS, MAX_WAYPOINTS, sample_times
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
@@ -29,8 +28,10 @@ MAX_PATH = 4095
 # Names from a section for every node that are not ours are logged one a line up to this
 # many, the rest counted in one line: such a section may hold thousands.
 MAX_IGNORED_LOGGED = 10
+# The most samples a parameter check plans where no limit is set: nothing the core refuses
+# then depends on the samples but their count, known from duration and rate (see `checked`).
+CHECK_SAMPLES = 1001
 
-_PLANNING = threading.Lock()
 _STRING = ParameterType.PARAMETER_STRING
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _BOOL = ParameterType.PARAMETER_BOOL
@@ -375,9 +376,9 @@ def plan(values, *, start=None, goal=None, current=None):
     check(values)
     if start is None and values['start'].strip() == CURRENT:
         start = np.array([0.0, 0.0, 0.0, 1.0]) if current is None else current
-    # catch_warnings swaps process-wide state: one plan at a time across executor threads.
-    with _PLANNING, warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter('always')
+    # The core's warnings of this call only (not another thread's), and numpy's none: its
+    # overflows end in values the core refuses, or in a plan checked finite below.
+    with collected_warnings() as caught, np.errstate(all='ignore'), _goal_named(goal):
         traj = ot.plan(
             values['start'] if start is None else start,
             values['goal'] if goal is None else goal,
@@ -391,8 +392,52 @@ def plan(values, *, start=None, goal=None, current=None):
             max_velocity=values['max_velocity'] or None,
             max_acceleration=values['max_acceleration'] or None,
             max_jerk=values['max_jerk'] or None,
+            max_duration=MAX_DURATION,
         )
-    return traj, list(dict.fromkeys(str(w.message) for w in caught))
+    made = (('orientation', traj.quaternions), ('angular velocity', traj.angular_velocity),
+            ('angular acceleration', traj.angular_acceleration))
+    for name, samples in made:
+        bad = np.count_nonzero(~np.isfinite(samples).all(axis=1))
+        if bad:
+            fail('plan', f'its {name} must be finite at every sample', f'{bad} samples are not')
+    return traj, list(dict.fromkeys(caught))
+
+
+@contextlib.contextmanager
+def _goal_named(goal):
+    """Word a least time past 24 h as a goal followed mid-run is: it is the goal's reach."""
+    try:
+        yield
+    except ot.OrientationError as err:
+        name, rule, value = (str(err).split(': ', 2) + ['', ''])[:3]
+        if goal is None or name != 'duration' or not rule.startswith('the least time must'):
+            raise
+        fail('goal', f'must be reachable within {MAX_DURATION:g} s (24 h) within the limits',
+             value)
+
+
+def checked(values, *, current=None):
+    """
+    Check that `values` plan, as `plan` would refuse them; return the core's notes.
+
+    With no limit set, a run longer than `CHECK_SAMPLES` is planned over its duration on
+    that many samples: its count is checked from the duration and rate, and nothing else
+    the core refuses depends on the samples (every limit needs them all, and the least
+    time its rate's grid).
+
+    Raises
+    ------
+    orient_traj.OrientationError
+        The reason of `plan`.
+
+    """
+    check(values)
+    duration, rate = values['duration'], values['rate']
+    if duration and not any(values[name] for name in LIMITS) and (
+            round(duration * rate) + 1 > CHECK_SAMPLES):
+        sample_times(None, duration, rate)
+        values = dict(values, rate=(CHECK_SAMPLES - 1) / duration)
+    return plan(values, current=current)[1]
 
 
 def declare(node, shared):
@@ -484,7 +529,7 @@ def verdict(values, parameters, note, current=None):
     values = dict(values)
     values.update((p.name, p.value) for p in parameters if p.name in values)
     try:
-        _, notes = plan(values, current=current)
+        notes = checked(values, current=current)
     except ot.OrientationError as err:
         return SetParametersResult(successful=False, reason=str(err))
     for line in notes:

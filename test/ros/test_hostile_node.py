@@ -8,6 +8,7 @@ import signal
 import subprocess
 import threading
 import time
+import warnings
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
@@ -15,8 +16,9 @@ from orient_traj import errors
 from orient_traj.bag import writer as writer_module
 from orient_traj.bag.reader import BagReader
 from orient_traj.bag.writer import BagWriter
-from orient_traj.ros import arguments, messages, parameters
-from orient_traj.ros.node import OrientTrajNode
+from orient_traj.ros import arguments, follow as follow_module, messages, parameters
+from orient_traj.ros.compat import RCLError
+from orient_traj.ros.node import DROPPED_PERIOD_S, OrientTrajNode
 from orient_traj.ros.spinning import Spinner
 import pytest
 from rcl_interfaces.msg import Log
@@ -518,3 +520,317 @@ def test_the_node_reports_what_a_full_disk_kept(running, tmp_path, monkeypatch):
     lost = int(line.rsplit('; ', 1)[1].split()[0])
     # 1001 samples on three topics, the path and the markers.
     assert held + lost == 3 * 1001 + 2 and lost > 0, line
+
+
+# ---------------------------------------------------------------- ~/goal floods and frames
+
+def _goal(x, y, z, w, frame='world'):
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = x, y, z, w
+    return msg
+
+
+class _Kept:
+    """A stand-in for the /diagnostics publisher: keeps what is published."""
+
+    def __init__(self):
+        self.published = []
+
+    def publish(self, msg):
+        self.published.append(msg)
+
+
+def _diagnostic_values(node, monkeypatch):
+    kept = _Kept()
+    monkeypatch.setattr(node, '_diagnostics', kept)
+    node.publish_diagnostics()
+    monkeypatch.undo()
+    (status,) = kept.published[-1].status
+    return {pair.key: pair.value for pair in status.values}
+
+
+def test_a_flood_of_bad_goals_is_a_few_lines_that_count_the_rest(running, monkeypatch):
+    """Bad goals for 2.5 s: a line a second at most, each counting those held back since."""
+    node = running.node
+    before = int(_diagnostic_values(node, monkeypatch)['goals_dropped'])
+    wait(lambda: time.monotonic() - node._dropped_said > DROPPED_PERIOD_S,
+         'a line of an earlier drop to be a period old')
+    flood = _goal(0.5, 0.0, 0.0, 0.5)
+    sent = 0
+    began = time.monotonic()
+    while time.monotonic() - began < 2.5:
+        node.goal_callback(flood)
+        sent += 1
+    # The period past, the next bad goal is said, with the count of the flood's rest.
+    wait(lambda: time.monotonic() - node._dropped_said > DROPPED_PERIOD_S, 'the period to pass')
+    node.goal_callback(_goal(0.25, 0.0, 0.0, 0.25))
+    sent += 1
+    (last,) = running.logged('x=0.25, y=0.0')
+    with running.lock:
+        lines = [m.msg for m in running.logs if 'goal dropped' in m.msg and 'x=0.5,' in m.msg]
+    assert sent > 100
+    # One at the flood's start, then one a second at most.
+    assert 1 <= len(lines) <= 4, len(lines)
+    assert lines[0] == ('goal dropped: ~/goal: pose.orientation must be a unit quaternion '
+                        '(|norm - 1| <= 0.01): x=0.5, y=0.0, z=0.0, w=0.5 (norm 0.707107)')
+    said = 1
+    for line in lines[1:] + [last]:
+        one_short_line(line)
+        assert line.startswith('goal dropped: ~/goal: pose.orientation must be a unit'), line
+        assert line.endswith(' more dropped since the last line)'), line
+        said += 1 + int(line.rsplit('(', 1)[1].split()[0])
+    assert said == sent
+    assert int(_diagnostic_values(node, monkeypatch)['goals_dropped']) - before == sent
+
+
+def test_a_goal_is_checked_against_the_frame_of_the_run_streaming(running):
+    """frame_id set mid-run: the run's frame is the goal's, until a new run takes the new one."""
+    node = running.node
+    assert node.set_parameters_atomically(
+        [Parameter('mode', value='loop'), Parameter('duration', value=2.0)]).successful
+    try:
+        answer = running.start()
+        assert answer.success, answer.message
+        number = node._run.number
+        assert node.set_parameters([Parameter('frame_id', value='base')])[0].successful
+        dropped = node.goals_dropped
+        node.goal_callback(_goal(0.0, 0.0, 0.0, 1.0, frame='base'))
+        assert node.goals_dropped == dropped + 1
+        node.goal_callback(_goal(0.0, 0.0, 0.7071068, 0.7071068, frame='world'))
+        (line,) = running.logged(f'run {number} follows quaternion(0, 0, 0.70710678')
+        assert node._run.number == number and node._run.values['frame_id'] == 'world'
+    finally:
+        node.stop_run()
+        node.set_parameters_atomically(
+            [Parameter('mode', value='once'), Parameter('duration', value=0.05),
+             Parameter('frame_id', value='world')])
+
+
+def test_an_idle_goal_past_24_hours_is_refused_as_one_mid_run_is(running):
+    """From rest, a goal the limits reach only after 24 h starts no run: the mid-run bound."""
+    node = running.node
+    here = node.current()
+    if here is None:
+        assert running.start().success
+        wait(lambda: node._run is None or node._run.end is not None, 'the run to end')
+        here = node.current()
+    x, y, z, w = map(float, here)
+    # Half a turn from where the last run ended: pi / 3e-5 = 104,720 s at max_velocity.
+    far = (w, -z, y, -x)
+    text = f'quaternion({x!r}, {y!r}, {z!r}, {w!r})'
+    before = node._runs
+    assert node.set_parameters_atomically(
+        [Parameter('start', value=text), Parameter('goal', value=text),
+         Parameter('rate', value=10.0), Parameter('duration', value=0.0),
+         Parameter('max_velocity', value=3e-5)]).successful
+    try:
+        node.goal_callback(_goal(*far))
+        (line,) = running.logged('goal from ~/goal refused: ')
+        assert one_short_line(line).startswith(
+            'goal from ~/goal refused: goal: must be reachable within 86400 s (24 h) within '
+            'the limits: '), line
+        assert node._runs == before
+    finally:
+        node.set_parameters_atomically(
+            [Parameter('start', value=parameters.default('start').value),
+             Parameter('goal', value=parameters.default('goal').value),
+             Parameter('max_velocity', value=0.0), Parameter('rate', value=100.0),
+             Parameter('duration', value=0.05)])
+
+
+def test_control_characters_in_record_dir_are_escaped_in_the_log_and_answer(running, tmp_path):
+    """A record_dir that would colour the terminal and forge a line is said escaped."""
+    node = running.node
+    odd = tmp_path / 'r\x1b[31mX\nFAKE'
+    blocked = tmp_path / 'f\x1b[2J'
+    blocked.write_text('a file, not a directory')
+    try:
+        for record_dir, said, answered in ((odd, 'recorded 20 messages in ', 'recording to '),
+                                           (blocked / 'bags', 'recording ', None)):
+            assert node.set_parameters(
+                [Parameter('record_dir', value=str(record_dir))])[0].successful
+            answer = running.start()
+            assert answer.success, answer.message
+            if answered:
+                assert answered + errors.printable(record_dir) in one_short_line(answer.message)
+            wait(lambda: node._run is None or node._run.end is not None, 'the run to end')
+            (line,) = running.logged(said + errors.printable(record_dir))
+            for text in (answer.message, line):
+                assert '\x1b' not in text and '\n' not in text, repr(text)
+    finally:
+        node.set_parameters([Parameter('record_dir', value='')])
+
+
+def test_a_goal_near_the_float_range_is_refused_without_a_numpy_warning():
+    """1e308 components overflow the norm: refused as off unit, numpy says nothing raw."""
+    for values in ((1e308, 0.0, 0.0, 1.0), (1e308, 1e308, 1e308, 1e308)):
+        with warnings.catch_warnings():
+            warnings.simplefilter('error')
+            with pytest.raises(errors.OrientationError, match=r'\(norm inf\)$'):
+                follow_module.goal_of(_goal(*values), 'world')
+    given = {name: parameters.default(name).value for name in parameters.NAMES}
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(errors.OrientationError, match=r'\|RᵀR − I\| = inf'):
+            parameters.plan(dict(given, goal='matrix(1e308, 0, 0, 0, 1, 0, 0, 0, 1)'))
+
+
+def test_the_parameter_check_keeps_its_own_warnings_and_no_other_threads():
+    """A plan's notes are its own; another thread's warnings still reach their filters."""
+    given = {name: parameters.default(name).value for name in parameters.NAMES}
+    given.update(start='matrix(1.01, 0, 0, 0, 1, 0, 0, 0, 1)', orthonormalize=True,
+                 rate=2000.0)
+    stop = threading.Event()
+
+    def foreign():
+        while not stop.is_set():
+            warnings.warn('a warning of another thread', UserWarning)
+            time.sleep(0.0005)
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter('always')
+        thread = threading.Thread(target=foreign)
+        thread.start()
+        try:
+            notes = [parameters.plan(given)[1] for _ in range(5)]
+        finally:
+            stop.set()
+            thread.join()
+    assert all(len(said) == 1 and said[0].startswith('start: matrix projected onto SO(3)')
+               for said in notes), notes
+    messages_seen = {str(w.message) for w in seen}
+    assert 'a warning of another thread' in messages_seen
+    assert not any('projected' in text for text in messages_seen), messages_seen
+
+
+def test_a_shutdown_while_start_builds_the_run_is_one_info_line_and_no_bag(
+        running, tmp_path, monkeypatch):
+    """SIGINT under ~/start (the path's publisher gone): said as a shutdown, no empty bag."""
+    node = running.node
+
+    def gone(data):
+        raise RCLError("Failed to publish: publisher's context is invalid")
+
+    assert node.set_parameters([Parameter('record_dir', value=str(tmp_path))])[0].successful
+    try:
+        monkeypatch.setattr(node._publishers_by_topic['path'], 'publish', gone)
+        monkeypatch.setattr(node, '_shutting_down', lambda: True, raising=False)
+        answer = node.start_callback(Trigger.Request(), Trigger.Response())
+        monkeypatch.undo()
+        assert not answer.success and answer.message == 'the node is shutting down'
+        (line,) = running.logged('~/start: shut down before the run started')
+        with running.lock:
+            said = [m for m in running.logs if m.msg == line]
+            assert not [m.msg for m in running.logs if 'RCLError' in m.msg]
+        assert said[0].level == Log.INFO
+        assert list(tmp_path.iterdir()) == []
+    finally:
+        node.set_parameters([Parameter('record_dir', value='')])
+    answer = running.start()
+    assert answer.success, answer.message
+
+
+def test_plans_of_long_runs_hold_up_neither_stop_nor_diagnostics(running, monkeypatch):
+    """~/start and a parameter check planning at once: ~/stop answers, /diagnostics goes on."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    node = running.node
+    gate, entered = threading.Event(), []
+    plan = parameters.plan
+
+    def slow(*args, **kwargs):
+        # A plan of a million samples, as long as the test holds it.
+        entered.append(threading.current_thread().name)
+        gate.wait(30.0)
+        return plan(*args, **kwargs)
+
+    reports = []
+    subscription = running.client.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda msg: reports.append(time.monotonic()), 10)
+    starts = running.client.create_client(Trigger, f'{NAMESPACE}/orient_traj/start')
+    sets = running.client.create_client(SetParameters,
+                                        f'{NAMESPACE}/orient_traj/set_parameters')
+    try:
+        wait(lambda: starts.service_is_ready() and sets.service_is_ready(), 'the services')
+        wait(lambda: len(reports) >= 1, 'a first report')
+        monkeypatch.setattr(parameters, 'plan', slow)
+        started = starts.call_async(Trigger.Request())
+        wait(lambda: len(entered) == 1, 'the run to be planned')
+        checked = sets.call_async(SetParameters.Request(
+            parameters=[Parameter('max_jerk', value=1e-9).to_parameter_msg()]))
+        wait(lambda: len(entered) == 2, 'the check to be planned')
+        held = time.monotonic()
+        answer = running.call(Trigger, 'stop', Trigger.Request())
+        assert answer.success and time.monotonic() - held < 2.0
+        # Both plans held for 2.5 s more: reports still come once a second.
+        count = len(reports)
+        wait(lambda: time.monotonic() - held > 2.5, 'the plans to be held')
+        assert len(reports) - count >= 2, reports
+        gate.set()
+        wait(started.done, 'the answer of ~/start')
+        assert not started.result().success
+        assert started.result().message == (
+            '~/stop was called while the run was planned: it is not started')
+        wait(checked.done, 'the answer of set_parameters')
+        assert checked.result().results[0].successful
+    finally:
+        gate.set()
+        monkeypatch.undo()
+        running.client.destroy_subscription(subscription)
+        running.client.destroy_client(starts)
+        running.client.destroy_client(sets)
+        node.set_parameters([Parameter('max_jerk', value=0.0)])
+
+
+def test_limits_lowered_mid_cycle_a_goal_is_followed_from_a_rest_state(running):
+    """A pingpong cycle over the new limits but at its ends: the goal follows from one."""
+    node = running.node
+    assert node.set_parameters_atomically(
+        [Parameter('mode', value='pingpong'), Parameter('profile', value='quintic'),
+         Parameter('duration', value=1.0)]).successful
+    try:
+        answer = running.start()
+        assert answer.success, answer.message
+        number, count = node._run.number, node._run.count
+        # Only a state at rest (ω = α = 0) keeps both: the cycle peaks near 5 rad/s.
+        assert node.set_parameters_atomically(
+            [Parameter('duration', value=0.0), Parameter('max_velocity', value=0.2),
+             Parameter('max_acceleration', value=0.5)]).successful
+        node.goal_callback(_goal(0.0, 0.0, 0.7071068, 0.7071068))
+        (line,) = running.logged(f'run {number} follows quaternion(')
+        assert '(|w| 0 rad/s)' in line, line
+        sample = int(line.split(' from sample ')[1].split()[0])
+        assert sample % count in (0, count - 1), (line, count)
+    finally:
+        node.stop_run()
+        node.set_parameters_atomically(
+            [Parameter('mode', value='once'), Parameter('profile', value='linear'),
+             Parameter('max_velocity', value=0.0), Parameter('max_acceleration', value=0.0),
+             Parameter('duration', value=0.05)])
+
+
+def test_a_check_of_a_long_run_without_limits_samples_a_few(monkeypatch):
+    """2,000,000 samples with no limit set: checked on CHECK_SAMPLES, the count refused alike."""
+    from orient_traj import trajectory
+    sample = trajectory._Path.sample
+    sizes = []
+
+    def counted(path, t, *args):
+        sizes.append(len(t))
+        return sample(path, t, *args)
+
+    monkeypatch.setattr(trajectory._Path, 'sample', counted)
+    given = {name: parameters.default(name).value for name in parameters.NAMES}
+    longest = [Parameter('rate', value=10000.0), Parameter('duration', value=199.9999)]
+    assert parameters.verdict(given, longest, print).successful
+    assert sizes and max(sizes) <= parameters.CHECK_SAMPLES, sizes
+    past = parameters.verdict(given, [Parameter('rate', value=10000.0),
+                                      Parameter('duration', value=200.0001)], print)
+    assert not past.successful and past.reason.startswith(
+        'duration: duration·rate + 1 must be at most 2000000 samples'), past.reason
+    # With a limit, every sample is checked against it.
+    sizes.clear()
+    limited = longest + [Parameter('max_velocity', value=100.0)]
+    assert parameters.verdict(given, limited, print).successful
+    assert max(sizes) == 2_000_000

@@ -5,6 +5,8 @@ import os
 from orient_traj.cli.common import CommandFailed, OneLineParser, run
 
 PROG = 'orient-traj gui'
+# How long the page's server and ROS client may take to close after SIGINT, s.
+CLOSE_S = 3.0
 GUI_MISSING = ('the GUI is an optional extra: pip install "orient_traj[gui]" (./run sets it '
                'up)')
 
@@ -41,4 +43,11 @@ def _gui(args):
         fail('--node', 'must be a fully qualified node name like /orient_traj',
              shown(args.node))
     from orient_traj.gui.app import serve
-    return serve(args.host, args.port, args.bags, args.node)
+    try:
+        from orient_traj.ros import ending
+    except ImportError:  # the GUI without the ROS extra: no middleware to outlive
+        return serve(args.host, args.port, args.bags, args.node)
+    # As the node ends: the ROS client's teardown gets a deadline, the interpreter's none.
+    status = serve(args.host, args.port, args.bags, args.node,
+                   closing=lambda: ending.Deadline(0, seconds=CLOSE_S))
+    ending.end(status)

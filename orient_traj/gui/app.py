@@ -4,6 +4,7 @@
 :func:`build` lays out the page (a ``View`` switch, then the Design, Bags and Live views
 in folders of their own, the sphere shared), :func:`serve` prints the URL and waits.
 """
+import contextlib
 import dataclasses
 import signal
 import sys
@@ -89,8 +90,12 @@ def _stderr(line):
     print(f'orient-traj gui: {line}', file=sys.stderr, flush=True)
 
 
-def serve(host, port, bags, node):
-    """Run the page until SIGINT or SIGTERM; return 0."""
+def serve(host, port, bags, node, closing=contextlib.nullcontext):
+    """
+    Run the page until SIGINT or SIGTERM; return 0.
+
+    `closing` makes the context the page is closed in (the command line's bounds its time).
+    """
     if host not in ('127.0.0.1', 'localhost', '::1'):
         from orient_traj.gui.guard import is_loopback
         if not is_loopback(host):
@@ -104,5 +109,6 @@ def serve(host, port, bags, node):
     try:
         done.wait()
     finally:
-        page.close()
+        with closing():
+            page.close()
     return 0

@@ -156,8 +156,7 @@ class LiveView:
         self._sent_at = time.monotonic()
         if frame is None:
             return self._say(False, f'{what}: not sent: the node does not listen to ~/goal')
-        return self._say(True, f'{what}: sent {format_orientation(q, precision=4)} in frame '
-                         f'{frame}')
+        return self._say(True, f'{what}: sent {format_orientation(q)} in frame {frame}')
 
     def _send_text(self):
         try:

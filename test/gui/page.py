@@ -17,8 +17,14 @@ def field(page, label):
 def type_into(page, label, text):
     """Replace the text of the field `label` and leave it (as a user tabs away)."""
     box = field(page, label)
-    box.fill(text)
-    box.press('Tab')
+    for _ in range(5):
+        box.fill(text)
+        box.press('Tab')
+        # The page may still be taking the server's state in: typed again if it was undone.
+        page.wait_for_timeout(200)
+        if box.input_value() == text:
+            return
+    raise AssertionError(f'{label}: the page shows {box.input_value()!r}, not {text!r}')
 
 
 def button(page, name):

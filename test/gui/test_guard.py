@@ -1,5 +1,4 @@
 """The page's server answers its own origin only, needs the token off loopback, ends on SIGINT."""
-import asyncio
 import os
 import signal
 import time
@@ -10,7 +9,7 @@ from conftest import Gui, wait_until
 from orient_traj.gui.guard import Guard
 import pytest
 import websockets
-import websockets.asyncio.client
+import websockets.sync.client
 
 EVIL = 'http://evil.example'
 SUBPROTOCOL = 'viser-v1.1.1'
@@ -27,17 +26,15 @@ def _http(url, headers=None):
 
 def _websocket(url, origin, extra=None):
     """Open a WebSocket as a browser page of `origin` would; return 101 or the refusal."""
-    async def attempt():
-        try:
-            async with websockets.asyncio.client.connect(
-                    url.replace('http://', 'ws://'), origin=origin, open_timeout=10,
-                    subprotocols=[SUBPROTOCOL], additional_headers=extra) as connection:
-                # What a page of another site would send: a click on Start, if it got in.
-                await connection.send(b'\x00')
-                return 101
-        except websockets.exceptions.InvalidStatus as err:
-            return err.response.status_code
-    return asyncio.run(attempt())
+    try:
+        with websockets.sync.client.connect(
+                url.replace('http://', 'ws://'), origin=origin, open_timeout=10,
+                subprotocols=[SUBPROTOCOL], additional_headers=extra) as connection:
+            # What a page of another site would send: a click on Start, if it got in.
+            connection.send(b'\x00')
+            return 101
+    except websockets.exceptions.InvalidStatus as err:
+        return err.response.status_code
 
 
 @pytest.fixture

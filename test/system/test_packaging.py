@@ -16,6 +16,10 @@ KEYS = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'python3
 def _imported_top_level():
     names = set()
     for path in (ROOT / 'orient_traj').rglob('*.py'):
+        # The GUI is an optional extra installed with pip (.[gui]), not by rosdep: viser has
+        # no rosdep key, and the node never imports it.
+        if path.is_relative_to(ROOT / 'orient_traj' / 'gui'):
+            continue
         for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
             if isinstance(node, ast.Import):
                 names.update(alias.name.partition('.')[0] for alias in node.names)

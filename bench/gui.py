@@ -11,6 +11,7 @@ import os
 import random
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -48,18 +49,39 @@ def _design(page, methods, changes):
     _field(page, 'Rate').press('Tab')
     page.wait_for_timeout(1500)
     delays, plans = [], []
+    goal_box = _field(page, 'Goal')
     for goal in GOALS[:changes]:
-        before = _status(page).inner_text()
-        _field(page, 'Goal').fill(goal)
-        began = time.perf_counter()
-        _field(page, 'Goal').press('Tab')
-        while _status(page).inner_text() == before:
-            page.wait_for_timeout(2)
-        delays.append(time.perf_counter() - began)
+        # Timed in the page: from the input event of the new goal (what the page sends) to
+        # the next change of the status line (drawn in the same update as the picture).
+        page.evaluate(_CHANGE)
+        goal_box.fill(goal)
+        delays.append(page.evaluate('() => window.orientTrajChange') / 1e3)
         plans.append(float(re.search(r'Planned in ([\d.]+) ms', _status(page).inner_text())
                            .group(1)) / 1e3)
-        page.wait_for_timeout(150)
+        page.wait_for_timeout(300)
     return np.array(delays), np.array(plans)
+
+
+_CHANGE = """() => { window.orientTrajChange = new Promise(resolve => {
+  let began = null;
+  const status = () => [...document.querySelectorAll('p')].find(
+    p => /^(Planned in|Not planned)/.test(p.textContent));
+  const before = status().textContent;
+  const given_up = performance.now() + 20000;
+  document.addEventListener('input', () => { began = performance.now(); },
+                            {capture: true, once: true});
+  function frame() {
+    const now = status();
+    if (began !== null && now && now.textContent !== before) {
+      resolve(performance.now() - began);
+    } else if (performance.now() > given_up) {
+      resolve(NaN);
+    } else {
+      requestAnimationFrame(frame);
+    }
+  }
+  requestAnimationFrame(frame);
+}); }"""
 
 
 class _Lateness:
@@ -74,19 +96,27 @@ class _Lateness:
         self.late = []
         self.node.create_subscription(
             PoseStamped, f'{node_name}/pose', self._got,
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.since = float('inf')
 
-    def _got(self, msg):
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self.late.append(time.time() - stamp)
+    def _got(self, data):
+        # Read from the serialized message (CDR: the stamp after the 4-byte encapsulation):
+        # this process keeps up with 1 kHz, as a deserializing callback would not.
+        sec, nanosec = struct.unpack_from('<iI', data, 4)
+        stamp = sec + nanosec * 1e-9
+        # Only samples stamped while measuring: those queued before are no lateness of now.
+        if stamp >= self.since:
+            self.late.append(time.time() - stamp)
 
     def measure(self, seconds):
         self.late = []
+        self.since = time.time()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
+        self.since = float('inf')
         return np.percentile(self.late, 99) * 1e3 if self.late else float('nan')
 
 
@@ -119,6 +149,7 @@ def main(argv=None):
     parser.add_argument('--rounds', type=int, default=3)
     parser.add_argument('--changes', type=int, default=20)
     parser.add_argument('--seconds', type=float, default=5.0)
+    parser.add_argument('--live-only', action='store_true', help='only the Live view')
     args = parser.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
@@ -138,9 +169,10 @@ def main(argv=None):
             page = browser.new_page(viewport={'width': 1500, 'height': 1000})
             page.goto(url)
             _status(page).wait_for(timeout=60_000)
-            for methods, name in ((('slerp',), 'one method'),
-                                  (('lin_euler', 'lin_matrix', 'lerp', 'slerp', 'squad',
-                                    'spline'), 'six methods')):
+            cases = (((('slerp',), 'one method'),
+                      (('lin_euler', 'lin_matrix', 'lerp', 'slerp', 'squad', 'spline'),
+                       'six methods')) if not args.live_only else ())
+            for methods, name in cases:
                 delays, plans = _design(page, methods, args.changes)
                 p95, plan95 = np.percentile(delays, 95), np.percentile(plans, 95)
                 print(f'design, {name}, 2,001 samples each: goal to picture p95 '

@@ -135,9 +135,7 @@ class BagsView:
         with self.server.atomic():
             self.summary.content = '\n'.join(lines)
             self.info.content = f'```text\n{text}\n```'
-            points, colors = draw.trace_segments(series.quaternions)
-            self.server.scene.add_line_segments(f'{ROOT}/trace', points, colors,
-                                                thickness=2.5, thickness_units='screen')
+            draw.add_traces(self.server, f'{ROOT}/trace', [draw.trace_points(series.quaternions)])
             draw.add_frame(self.server, f'{ROOT}/last', series.quaternions[-1], radius=0.02)
             grid = draw.time_grid(t[-1])
             omega = np.linalg.norm(series.angular_velocity, axis=1)

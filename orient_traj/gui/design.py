@@ -86,6 +86,7 @@ class DesignView:
         self.export_json = gui.add_button('Export json')
 
         self.plans = {}
+        self._keys = []
         self.case = None
         self.drawn = 0
         self._chart_methods = DEFAULT_METHODS
@@ -173,27 +174,26 @@ class DesignView:
             self.metrics.content = markdown_table([metrics_row(m, tr) for m, tr in
                                                    plans.items()])
             counts = ', '.join(f'{m} {len(tr):,}' for m, tr in plans.items())
-            self.status.content = (f'Planned in {planned * 1e3:.1f} ms — samples: {counts}; '
-                                   f'{duration:g} s')
+            self.status.content = (f'Planned in {planned * 1e3:.1f} ms (plan {self.drawn}) — '
+                                   f'samples: {counts}; {duration:g} s')
             self._charts(methods, duration)
             self._show_method()
 
     def _draw_scene(self, case, plans):
-        scene = self.server.scene
-        for method in METHODS:
-            if method not in plans:
-                scene.remove_by_name(f'{ROOT}/traces/{method}')
-        for method, traj in plans.items():
-            points, colors = draw.trace_segments(traj.quaternions,
-                                                 color=draw.METHOD_COLORS[method])
-            scene.add_line_segments(f'{ROOT}/traces/{method}', points, colors,
-                                    thickness=2.5, thickness_units='screen')
-        first = next(iter(plans.values()))
-        keys = first.keys
-        scene.remove_by_name(f'{ROOT}/keys')
+        # One point cloud for every method's traces: in software GL the page builds it in a
+        # few ms, where thick lines took hundreds (the geometry of each rebuilt per redraw).
+        clouds = [draw.trace_points(traj.quaternions, color=draw.METHOD_COLORS[method])
+                  for method, traj in plans.items()]
+        draw.add_traces(self.server, f'{ROOT}/traces', clouds)
+        keys = next(iter(plans.values())).keys
         for i, key in enumerate(keys):
-            name = 'start' if i == 0 else 'goal' if i == len(keys) - 1 else f'via{i}'
-            draw.add_frame(self.server, f'{ROOT}/keys/{name}', key, length=1.0, radius=0.006)
+            if i == len(self._keys):
+                self._keys.append(draw.add_frame(self.server, f'{ROOT}/keys/{i}', key,
+                                                 length=1.0, radius=0.006))
+            self._keys[i].wxyz = draw.wxyz(key)
+            self._keys[i].visible = True
+        for frame in self._keys[len(keys):]:
+            frame.visible = False
 
     def _charts(self, methods, duration):
         grid = draw.time_grid(duration)

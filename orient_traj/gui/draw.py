@@ -14,8 +14,8 @@ METHOD_COLORS = {'lin_euler': (255, 127, 14), 'lin_matrix': (148, 103, 189),
                  'spline': (140, 86, 75)}
 AXIS_COLORS = ((214, 39, 40), (44, 160, 44), (31, 119, 180))
 SPHERE_COLOR = (170, 170, 170)
-MOST_TRACE_POINTS = 1500
-MOST_PLOT_POINTS = 500
+MOST_TRACE_POINTS = 400
+MOST_PLOT_POINTS = 250
 CURSOR_COLOR = 'rgba(0, 0, 0, 0.6)'
 # The scale of the marks' vertical lines: fixed, so that their NaN gaps never reach the
 # range uPlot computes from the data (a series starting with NaN leaves it NaN: no chart).
@@ -34,29 +34,47 @@ def wxyz(q):
     return np.roll(np.asarray(q, dtype=float), 1, axis=-1)
 
 
-def trace_segments(quaternions, shade=1.0, color=None, most=MOST_TRACE_POINTS):
+def trace_points(quaternions, shade=1.0, color=None, most=MOST_TRACE_POINTS):
     """
-    Return the segments and colours of the three axis-tip traces of `quaternions`.
+    Return the points and colours of the three axis-tip traces of `quaternions`.
+
+    Each trace has `most` points: the samples' tips decimated, or (fewer samples) the chords
+    between them filled in and put back on the sphere, so that a trace reads as a line.
 
     Returns
     -------
-    points : ndarray, shape (M, 2, 3)
-        Segments between consecutive (decimated) tips of the x, y and z axes.
-    colors : ndarray, shape (M, 2, 3), uint8
-        Each axis's colour (or `color` for all three), scaled by `shade`.
+    points : ndarray, shape (3 * most, 3), float32
+        The x, y and z axes' tips, in that order.
+    colors : ndarray, shape (3 * most, 3), uint8
+        Each axis's colour (or `color` for all three, its y and z a little darker), times
+        `shade`.
 
     """
-    q = np.asarray(quaternions, dtype=float)[decimated(len(quaternions), most)]
+    q = np.asarray(quaternions, dtype=float)
+    q = q[decimated(len(q), most)]
     tips = axis_tips(q)
-    points = np.concatenate([np.stack([tip[:-1], tip[1:]], axis=1) for tip in tips])
-    per_axis = len(q) - 1
-    colors = np.empty((3 * per_axis, 2, 3))
+    if len(q) < most:
+        at = np.linspace(0, len(q) - 1, most)
+        index = np.arange(len(q))
+        tips = np.stack([np.stack([np.interp(at, index, tip[:, k]) for k in range(3)], axis=1)
+                         for tip in tips])
+        tips /= np.maximum(np.linalg.norm(tips, axis=2, keepdims=True), 1e-12)
+    count = tips.shape[1]
+    colors = np.empty((3, count, 3))
     for k in range(3):
         base = np.array(AXIS_COLORS[k] if color is None else color, dtype=float)
-        # With one colour for a method, its y and z traces are a little darker than x.
-        colors[k * per_axis:(k + 1) * per_axis] = base * (shade if color is None
-                                                          else shade * (1 - 0.18 * k))
-    return points.astype(np.float32), np.clip(colors, 0, 255).astype(np.uint8)
+        colors[k] = base * (shade if color is None else shade * (1 - 0.18 * k))
+    return (tips.reshape(-1, 3).astype(np.float32),
+            np.clip(colors.reshape(-1, 3), 0, 255).astype(np.uint8))
+
+
+def add_traces(server, name, clouds, size=0.008):
+    """Add (or replace) one point cloud of several ``(points, colors)`` traces."""
+    points = np.concatenate([p for p, _ in clouds]) if clouds else np.zeros((1, 3), np.float32)
+    colors = np.concatenate([c for _, c in clouds]) if clouds else np.zeros((1, 3), np.uint8)
+    return server.scene.add_point_cloud(name, points, colors, point_size=size,
+                                        point_shape='circle', precision='float32',
+                                        point_shading='flat')
 
 
 def add_sphere(server, name='/sphere'):

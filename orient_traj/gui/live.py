@@ -19,8 +19,11 @@ from orient_traj.timing import PROFILES
 from orient_traj.trajectory import METHODS
 
 ROOT = '/live'
-# The page is updated this often, and shows the stream's last seconds.
-UPDATE_PERIOD_S = 0.08
+# The frame and the last stamp are updated this often, the trace and the plot of the last
+# seconds less often (redrawing them costs the page the most).
+UPDATE_PERIOD_S = 0.05
+TRACE_PERIOD_S = 0.3
+CHART_PERIOD_S = 1.0
 TRACE_SECONDS = 5.0
 
 
@@ -47,7 +50,7 @@ class LiveView:
         self._factory = client_factory
         gui = server.gui
         self.connection = gui.add_markdown(f'Looking for the node `{node}` …')
-        self.latest = gui.add_markdown('')
+        self.latest = gui.add_html('')
         self.diagnostics = gui.add_markdown('')
         self.start = gui.add_button('Start')
         self.stop = gui.add_button('Stop')
@@ -74,6 +77,8 @@ class LiveView:
         self.send.on_click(lambda _: self._send_text())
         self.apply.on_click(lambda _: self._set_parameters())
         self.shown_stamp = None
+        self._trace = None
+        self._charted = 0.0
         self.updates = 0
         self._dragging = False
         self._closed = False
@@ -89,7 +94,7 @@ class LiveView:
         except Exception as err:  # noqa: B902 - without ROS the other views still work
             self.connection.content = f'No ROS client: {type(err).__name__}: {err}'
             return
-        drawn = -1
+        drawn, traced, said = -1, 0.0, None
         while not self._closed:
             time.sleep(UPDATE_PERIOD_S)
             view = self.client.snapshot(TRACE_SECONDS)
@@ -100,29 +105,40 @@ class LiveView:
                 self.connection.content = f'The node `{self.node}` is gone: waiting for it.'
             else:
                 self.connection.content = f'Connected to `{self.node}`.'
-            self._show_diagnostics(view['diagnostics'])
+            if view['diagnostics'] is not said:
+                said = view['diagnostics']
+                self._show_diagnostics(said)
             if view['received'] == drawn or not len(view['t']):
                 continue
             drawn = view['received']
-            self._show_stream(view)
+            whole = time.monotonic() - traced >= TRACE_PERIOD_S
+            traced = time.monotonic() if whole else traced
+            self._show_stream(view, whole)
 
-    def _show_stream(self, view):
+    def _show_stream(self, view, whole):
         t, q = view['t'], view['quaternions']
         with self.server.atomic():
             self.frame.wxyz = draw.wxyz(q[-1])
-            if not self._dragging and not self._sent_recently():
+            if whole and not self._dragging and not self._sent_recently():
                 self.gizmo.wxyz = draw.wxyz(q[-1])
-            if len(q) >= 2:
-                points, colors = draw.trace_segments(q, most=500)
-                self.server.scene.add_line_segments(f'{ROOT}/trace', points, colors,
-                                                    thickness=2.5, thickness_units='screen')
-            if len(view['omega_t']) >= 2:
+            if whole and len(q) >= 2:
+                points, colors = draw.trace_points(q)
+                # Replaced in place: a new cloud each time costs the page twice as much.
+                if self._trace is None:
+                    self._trace = draw.add_traces(self.server, f'{ROOT}/trace',
+                                                  [(points, colors)])
+                else:
+                    self._trace.points, self._trace.colors = points, colors
+            if time.monotonic() - self._charted >= CHART_PERIOD_S and \
+                    len(view['omega_t']) >= 2:
+                self._charted = time.monotonic()
                 wt = view['omega_t'] - view['omega_t'][-1]
                 index = draw.decimated(len(wt), draw.MOST_PLOT_POINTS)
                 norms = np.linalg.norm(view['omega'][index], axis=1)
                 self.chart.data = draw.with_marks(wt[index], [norms], [0.0])
-            self.latest.content = (f'{view["received"]:,} samples received; the last stamped '
-                                   f'<span id="orient-traj-stamp">{t[-1]:.3f}</span>')
+            self.latest.content = (f'<div>{view["received"]:,} samples received; the last '
+                                   f'stamped <span id="orient-traj-stamp">{t[-1]:.3f}</span>'
+                                   '</div>')
         self.shown_stamp = float(t[-1])
         self.updates += 1
 

@@ -6,13 +6,13 @@ thread of its own, so that the page never waits on ROS: callbacks only append to
 buffers, which the page reads (:meth:`LiveClient.snapshot`) at its own pace. Commands return
 at once with a future-like :class:`Answer` that the page may wait on with a timeout.
 """
-import collections
+import struct
 import threading
 import time
 
 import numpy as np
 
-# The most samples kept (the last seconds of a 1 kHz stream) and diagnostics statuses kept.
+# The most samples kept: the last 20 s of a 1 kHz stream.
 MAX_KEPT = 20_000
 SERVICE_WAIT_S = 2.0
 CALL_TIMEOUT_S = 10.0
@@ -36,6 +36,60 @@ class Answer:
         if not self._done.wait(timeout):
             return False, f'no answer within {timeout:g} s'
         return self.ok, self.message
+
+
+def _stamp_and_doubles(data, skip):
+    """
+    Return the stamp (s) and the 3 or 4 doubles `skip` bytes after a stamped message's header.
+
+    `data` is the CDR of a ``*Stamped`` message (little endian): the stamp after the 4-byte
+    encapsulation, the frame id, then doubles aligned to 8 from the end of the encapsulation.
+    Read so, a 1 kHz stream costs a few microseconds a message, not a deserialization.
+    """
+    sec, nanosec, length = struct.unpack_from('<iII', data, 4)
+    first = 4 + ((12 + length + 7) & ~7) + skip
+    return sec + nanosec * 1e-9, first
+
+
+class _Ring:
+    """The last `size` rows of `width` numbers, with their stamps and arrival times."""
+
+    def __init__(self, size, width):
+        self.t = np.zeros(size)
+        self.arrival = np.zeros(size)
+        self.values = np.zeros((size, width))
+        self.count = 0
+
+    def add(self, stamp, values):
+        i = self.count % len(self.t)
+        self.t[i], self.arrival[i] = stamp, time.time()
+        self.values[i] = values
+        self.count += 1
+
+    def last(self, seconds):
+        """Return t, arrival, values of the rows of the last `seconds` (by stamp), in order."""
+        n = min(self.count, len(self.t))
+        if not n:
+            return self.t[:0], self.arrival[:0], self.values[:0]
+        order = (np.arange(self.count - n, self.count)) % len(self.t)
+        t = self.t[order]
+        keep = t >= t[-1] - seconds
+        return t[keep], self.arrival[order][keep], self.values[order][keep]
+
+
+def _executor(context, fallback):
+    """
+    Return rclpy's events executor where it has one, else `fallback`.
+
+    The events executor dispatches from a queue filled in C++: for the 2,000 messages a
+    second of a 1 kHz stream it takes a fraction of the CPU the single-threaded executor
+    spends building a wait set per callback.
+    """
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return fallback(context=context)
+    return EventsExecutor(context=context)
 
 
 class LiveClient:
@@ -66,22 +120,20 @@ class LiveClient:
         rclpy.init(context=self._context, args=[])
         self._node = rclpy.create_node('orient_traj_gui', context=self._context,
                                        start_parameter_services=False)
-        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor = _executor(self._context, SingleThreadedExecutor)
         self._executor.add_node(self._node)
         self._lock = threading.Lock()
-        self._stamps = collections.deque(maxlen=MAX_KEPT)
-        self._arrivals = collections.deque(maxlen=MAX_KEPT)
-        self._quaternions = collections.deque(maxlen=MAX_KEPT)
-        self._omega = collections.deque(maxlen=MAX_KEPT)
-        self._omega_stamps = collections.deque(maxlen=MAX_KEPT)
-        self.received = 0
-        self.frame_id = None
+        self._poses = _Ring(MAX_KEPT, 4)
+        self._twists = _Ring(MAX_KEPT, 3)
+        self._frame = None
         self.diagnostics = None
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         name = self.node_name
         self._pose_topic = f'{name}/pose'
-        self._node.create_subscription(PoseStamped, self._pose_topic, self._pose, qos)
-        self._node.create_subscription(TwistStamped, f'{name}/twist', self._twist, qos)
+        self._node.create_subscription(PoseStamped, self._pose_topic, self._pose, qos,
+                                       raw=True)
+        self._node.create_subscription(TwistStamped, f'{name}/twist', self._twist, qos,
+                                       raw=True)
         self._node.create_subscription(DiagnosticArray, '/diagnostics', self._diagnostics, 10)
         self._goal = self._node.create_publisher(PoseStamped, f'{name}/goal', 10)
         self._start = self._node.create_client(Trigger, f'{name}/start')
@@ -105,22 +157,30 @@ class LiveClient:
 
     # What comes in.
 
-    def _pose(self, msg):
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        o = msg.pose.orientation
-        with self._lock:
-            self._stamps.append(stamp)
-            self._arrivals.append(time.time())
-            self._quaternions.append((o.x, o.y, o.z, o.w))
-            self.received += 1
-            self.frame_id = msg.header.frame_id
+    @property
+    def received(self):
+        """Count the poses received so far."""
+        return self._poses.count
 
-    def _twist(self, msg):
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        w = msg.twist.angular
+    def _pose(self, data):
+        # Pose: position (3 doubles), then orientation x, y, z, w.
+        stamp, at = _stamp_and_doubles(data, 24)
+        (length,) = struct.unpack_from('<I', data, 12)
         with self._lock:
-            self._omega_stamps.append(stamp)
-            self._omega.append((w.x, w.y, w.z))
+            self._poses.add(stamp, struct.unpack_from('<4d', data, at))
+            self._frame = data[16:16 + length - 1]
+
+    @property
+    def frame_id(self):
+        """Return the frame of the last pose received (None before any)."""
+        frame = self._frame
+        return None if frame is None else bytes(frame).decode('utf-8', 'replace')
+
+    def _twist(self, data):
+        # Twist: linear (3 doubles), then angular.
+        stamp, at = _stamp_and_doubles(data, 24)
+        with self._lock:
+            self._twists.add(stamp, struct.unpack_from('<3d', data, at))
 
     def _diagnostics(self, msg):
         for status in msg.status:
@@ -148,18 +208,9 @@ class LiveClient:
 
         """
         with self._lock:
-            t = np.array(self._stamps, dtype=float)
-            arrival = np.array(self._arrivals, dtype=float)
-            q = np.array(self._quaternions, dtype=float).reshape(-1, 4)
-            wt = np.array(self._omega_stamps, dtype=float)
-            w = np.array(self._omega, dtype=float).reshape(-1, 3)
-            received, diagnostics = self.received, self.diagnostics
-        if len(t):
-            keep = t >= t[-1] - seconds
-            t, arrival, q = t[keep], arrival[keep], q[keep]
-        if len(wt):
-            keep = wt >= wt[-1] - seconds
-            wt, w = wt[keep], w[keep]
+            t, arrival, q = self._poses.last(seconds)
+            wt, _, w = self._twists.last(seconds)
+            received, diagnostics = self._poses.count, self.diagnostics
         return {'t': t, 'arrival': arrival, 'quaternions': q, 'omega_t': wt, 'omega': w,
                 'received': received, 'diagnostics': diagnostics,
                 'connected': self.connected()}

@@ -377,8 +377,11 @@ def test_a_run_held_up_sends_its_backlog_paced_not_in_one_burst(harness):
     in_window = np.searchsorted(after, after + pace_ns * 0.9) - np.arange(len(after))
     assert in_window.max() <= 2 * burst
     # ... and at CATCH_UP x the rate, the backlog (hold_s * rate samples) is gone after
-    # about hold_s / (CATCH_UP - 1); by three times that, samples leave on schedule again.
-    caught_up = sent[held_at] + 3 * 1e9 * hold_s / (streamer.CATCH_UP - 1)
+    # about hold_s / (CATCH_UP - 1); by five times that (a clean-clone run on two busy cores
+    # was still catching up, in bursts, at three times), samples leave on schedule again,
+    # well before the run's end.
+    caught_up = sent[held_at] + 5 * 1e9 * hold_s / (streamer.CATCH_UP - 1)
+    assert caught_up < sent[-1] - 0.1e9
     on_time = sent - (start_ns + np.arange(1001) * 1e9 / rate)  # the node's clock is
     # the system clock and sent is monotonic: compare lateness with the first sample's.
     lateness = on_time - on_time[0]

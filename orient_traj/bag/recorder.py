@@ -395,3 +395,32 @@ def read_retargets(metadata: Mapping[str, Mapping[str, str]]
             problems.append(f'metadata {clip_printable(name)}: {err}')
     found.sort(key=lambda retarget: retarget.number)
     return found, problems
+
+
+def retarget_times(reader: Any, t: npt.ArrayLike) -> tuple[list[float], int, list[str]]:
+    """
+    Return the times of a bag's retargets on the time axis of its samples `t`.
+
+    Parameters
+    ----------
+    reader : orient_traj.bag.reader.BagReader
+        The bag, opened.
+    t : array_like, shape (N,)
+        The samples' times, s from the bag's first message (as the node stamps its first
+        sample), in order.
+
+    Returns
+    -------
+    inside : list of float
+        The times of the well-formed retargets within ``[t[0], t[-1]]``, by number.
+    outside : int
+        How many well-formed retargets lie outside the samples.
+    problems : list of str
+        What :func:`read_retargets` said of the malformed records.
+
+    """
+    found, problems = read_retargets(reader.metadata)
+    times = [(item.stamp_ns - reader.start_ns) / 1e9 for item in found]
+    t = np.asarray(t, dtype=float)
+    inside = [at for at in times if t[0] <= at <= t[-1]]
+    return inside, len(times) - len(inside), problems

@@ -81,22 +81,18 @@ def _note(text):
 def _retarget_times(source, t):
     """Return the times (s on the axis of `t`) of the retargets to mark; notes on stderr."""
     from orient_traj.bag.reader import BagReader
-    from orient_traj.bag.recorder import read_retargets
+    from orient_traj.bag.recorder import retarget_times
 
-    reader = BagReader(source)
-    found, problems = read_retargets(reader.metadata)
+    inside, outside, problems = retarget_times(BagReader(source), t)
     for problem in problems[:MAX_RETARGET_NOTES]:
         _note(f'{source}: retarget not marked: {problem}')
     if len(problems) > MAX_RETARGET_NOTES:
         _note(f'{source}: and {len(problems) - MAX_RETARGET_NOTES} more malformed retarget '
               'records')
-    if not found:
+    if not inside and not outside:
         return None
-    # t counts from the first sample, which the node stamps as the bag's first message.
-    times = [(item.stamp_ns - reader.start_ns) / 1e9 for item in found]
-    inside = [time for time in times if t[0] <= time <= t[-1]]
-    if len(inside) < len(times):
-        _note(f'{source}: {len(times) - len(inside)} of {len(times)} retargets lie outside the '
+    if outside:
+        _note(f'{source}: {outside} of {len(inside) + outside} retargets lie outside the '
               'plotted samples and are not marked')
     if len(inside) > MAX_RETARGET_MARKS:
         _note(f'{source}: marking the first {MAX_RETARGET_MARKS} of {len(inside)} retargets')

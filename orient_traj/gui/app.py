@@ -96,11 +96,10 @@ def serve(host, port, bags, node, closing=contextlib.nullcontext):
 
     `closing` makes the context the page is closed in (the command line's bounds its time).
     """
-    if host not in ('127.0.0.1', 'localhost', '::1'):
-        from orient_traj.gui.guard import is_loopback
-        if not is_loopback(host):
-            _stderr(f'warning: listening on {host}, beyond this machine: the page can move a '
-                    'robot; only a browser given the token in the URL gets in')
+    from orient_traj.gui.guard import is_loopback
+    if not is_loopback(host):
+        _stderr(f'warning: listening on {host}, beyond this machine: the page can move a '
+                'robot; only a browser given the token in the URL gets in')
     done = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: done.set())

@@ -63,17 +63,6 @@ def resolve(directory, name):
     return path
 
 
-def retarget_times(path, t):
-    """Return the retargets' times on the axis of `t` (from the bag's first message)."""
-    from orient_traj.bag.reader import BagReader
-    from orient_traj.bag.recorder import read_retargets
-
-    reader = BagReader(path)
-    found, problems = read_retargets(reader.metadata)
-    times = [(item.stamp_ns - reader.start_ns) / 1e9 for item in found]
-    return [at for at in times if t[0] <= at <= t[-1]][:MAX_RETARGETS_MARKED], problems
-
-
 class BagsView:
     """The Bags view's elements and its scene under ``/bags``."""
 
@@ -112,13 +101,16 @@ class BagsView:
     def open_bag(self, name):
         """Open the bag `name` (inside the directory); show it, or its one-line refusal."""
         from orient_traj.bag.info import info
+        from orient_traj.bag.reader import BagReader
+        from orient_traj.bag.recorder import retarget_times
         from orient_traj.series import load_series
 
         try:
             path = resolve(self.directory, str(name))
             series = load_series(path)
             text = info(path)
-            marks, problems = retarget_times(path, series.t)
+            marks, _, problems = retarget_times(BagReader(path), series.t)
+            marks = marks[:MAX_RETARGETS_MARKED]
         except OrientationError as err:
             return self._refuse(str(err))
         except Exception as err:  # noqa: B902 - a hostile bag gets its line; the page lives on

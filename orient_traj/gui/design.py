@@ -90,6 +90,7 @@ class DesignView:
         self.case = None
         self.drawn = 0
         self._chart_methods = DEFAULT_METHODS
+        self._grid, self._columns = None, []
         self._changed = threading.Event()
         self._lock = threading.Lock()
         self._playing = False
@@ -219,7 +220,7 @@ class DesignView:
         if not force and now - self._cursor_at < CURSOR_PERIOD_S:
             return
         self._cursor_at = now
-        for chart, columns in zip(self.charts, getattr(self, '_columns', ())):
+        for chart, columns in zip(self.charts, self._columns):
             chart.data = draw.with_cursor(self._grid, columns, at)
 
     # The moving frame.

@@ -34,7 +34,7 @@ def wxyz(q):
     return np.roll(np.asarray(q, dtype=float), 1, axis=-1)
 
 
-def trace_points(quaternions, shade=1.0, color=None, most=MOST_TRACE_POINTS):
+def trace_points(quaternions, color=None, most=MOST_TRACE_POINTS):
     """
     Return the points and colours of the three axis-tip traces of `quaternions`.
 
@@ -46,8 +46,7 @@ def trace_points(quaternions, shade=1.0, color=None, most=MOST_TRACE_POINTS):
     points : ndarray, shape (3 * most, 3), float32
         The x, y and z axes' tips, in that order.
     colors : ndarray, shape (3 * most, 3), uint8
-        Each axis's colour (or `color` for all three, its y and z a little darker), times
-        `shade`.
+        Each axis's colour (or `color` for all three, its y and z a little darker).
 
     """
     q = np.asarray(quaternions, dtype=float)
@@ -63,7 +62,7 @@ def trace_points(quaternions, shade=1.0, color=None, most=MOST_TRACE_POINTS):
     colors = np.empty((3, count, 3))
     for k in range(3):
         base = np.array(AXIS_COLORS[k] if color is None else color, dtype=float)
-        colors[k] = base * (shade if color is None else shade * (1 - 0.18 * k))
+        colors[k] = base if color is None else base * (1 - 0.18 * k)
     return (tips.reshape(-1, 3).astype(np.float32),
             np.clip(colors.reshape(-1, 3), 0, 255).astype(np.uint8))
 

@@ -76,10 +76,9 @@ class LiveView:
         self.stop.on_click(lambda _: self._command('~/stop', lambda c: c.stop()))
         self.send.on_click(lambda _: self._send_text())
         self.apply.on_click(lambda _: self._set_parameters())
-        self.shown_stamp = None
         self._trace = None
+        self._sent_at = -10.0
         self._charted = 0.0
-        self.updates = 0
         self._dragging = False
         self._closed = False
         self._thread = threading.Thread(target=self._loop, name='live-view', daemon=True)
@@ -139,8 +138,6 @@ class LiveView:
             self.latest.content = (f'<div>{view["received"]:,} samples received; the last '
                                    f'stamped <span id="orient-traj-stamp">{t[-1]:.3f}</span>'
                                    '</div>')
-        self.shown_stamp = float(t[-1])
-        self.updates += 1
 
     def _show_diagnostics(self, status):
         if status is None:
@@ -161,7 +158,7 @@ class LiveView:
         return self._say(ok, f'{what}: {message}')
 
     def _sent_recently(self):
-        return time.monotonic() - getattr(self, '_sent_at', -10.0) < 1.0
+        return time.monotonic() - self._sent_at < 1.0
 
     def send_goal(self, q, what):
         """Send the goal `q` (x, y, z, w) as ``~/goal``; say what was sent."""

@@ -38,9 +38,9 @@ class Answer:
         return self.ok, self.message
 
 
-def _stamp_and_doubles(data, skip):
+def _stamp_and_offset(data, skip):
     """
-    Return the stamp (s) and the 3 or 4 doubles `skip` bytes after a stamped message's header.
+    Return the stamp (s) and the offset of the doubles `skip` bytes after a message's header.
 
     `data` is the CDR of a ``*Stamped`` message (little endian): the stamp after the 4-byte
     encapsulation, the frame id, then doubles aligned to 8 from the end of the encapsulation.
@@ -164,7 +164,7 @@ class LiveClient:
 
     def _pose(self, data):
         # Pose: position (3 doubles), then orientation x, y, z, w.
-        stamp, at = _stamp_and_doubles(data, 24)
+        stamp, at = _stamp_and_offset(data, 24)
         (length,) = struct.unpack_from('<I', data, 12)
         with self._lock:
             self._poses.add(stamp, struct.unpack_from('<4d', data, at))
@@ -178,7 +178,7 @@ class LiveClient:
 
     def _twist(self, data):
         # Twist: linear (3 doubles), then angular.
-        stamp, at = _stamp_and_doubles(data, 24)
+        stamp, at = _stamp_and_offset(data, 24)
         with self._lock:
             self._twists.add(stamp, struct.unpack_from('<3d', data, at))
 
